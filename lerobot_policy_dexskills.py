@@ -1,0 +1,5 @@
+"""Plugin entry module: LeRobot imports the module named like the distribution
+(`lerobot_policy_dexskills`) and this import registers the dexskills policy, the
+ur5_allegro robot and the dexskills_sim env."""
+
+import lerobot_dexskills  # noqa: F401  (import registers everything)
