@@ -1,0 +1,47 @@
+"""Push converted datasets to, and pull them from, the Hugging Face Hub through LeRobot.
+
+Hub failures (offline mode, no network, no token, no permission) become one clear
+`HubError` naming the dataset; the local dataset is never modified by a push.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from huggingface_hub.errors import HfHubHTTPError, LocalTokenNotFoundError, OfflineModeIsEnabled
+from lerobot.datasets import LeRobotDataset
+from requests.exceptions import ConnectionError as RequestsConnectionError
+
+from conversions.convert import dataset_card_kwargs
+
+_HUB_ERRORS = (OfflineModeIsEnabled, HfHubHTTPError, LocalTokenNotFoundError, RequestsConnectionError, ConnectionError, TimeoutError)
+
+
+class HubError(RuntimeError):
+    """The Hub could not be reached or refused the request."""
+
+
+def _explain(exc: BaseException) -> str:
+    if isinstance(exc, OfflineModeIsEnabled):
+        return "HF_HUB_OFFLINE is set (unset it to reach the Hub)"
+    if isinstance(exc, LocalTokenNotFoundError):
+        return "no Hugging Face token (run `hf auth login`)"
+    return f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+
+
+def push_dataset(root: Path, repo_id: str, *, private: bool | None = None) -> str:
+    """Upload the dataset at `root` as `repo_id` (card regenerated from its conversion report)."""
+    dataset = LeRobotDataset(repo_id, root=root)
+    try:
+        dataset.push_to_hub(private=private, tags=["dexskills"], **dataset_card_kwargs(Path(root)))
+    except _HUB_ERRORS as exc:
+        raise HubError(f"could not push {root} to the Hub as {repo_id}: {_explain(exc)}; the local dataset is intact") from None
+    return f"https://huggingface.co/datasets/{repo_id}"
+
+
+def pull_dataset(repo_id: str, root: Path) -> LeRobotDataset:
+    """Download `repo_id` from the Hub into `root` and open it."""
+    try:
+        return LeRobotDataset(repo_id, root=root)
+    except _HUB_ERRORS as exc:
+        raise HubError(f"could not pull {repo_id} from the Hub into {root}: {_explain(exc)}") from None

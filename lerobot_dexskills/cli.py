@@ -1,0 +1,79 @@
+"""The `dexskills` command: `convert`, `push`, `pull` (and the policy's commands)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+DEFAULT_DATA = os.environ.get("DEXSKILLS_DATA", "../shared/dexskills")
+
+
+def _convert(args: argparse.Namespace) -> int:
+    from conversions.convert import LONG_HORIZON, PRIMITIVES, convert
+    from conversions.hub import push_dataset
+
+    prefix = args.push_to_hub or "local/dexskills"
+    result = convert(Path(args.raw_dir), Path(args.output), repo_prefix=prefix, overwrite=args.overwrite)
+    print(result.summary())
+    if args.push_to_hub:
+        for name in (PRIMITIVES, LONG_HORIZON):
+            print("pushed", push_dataset(result.output / name, f"{prefix}_{name}"))
+    return 0
+
+
+def _push(args: argparse.Namespace) -> int:
+    from conversions.hub import push_dataset
+
+    print("pushed", push_dataset(Path(args.root), args.repo_id, private=args.private))
+    return 0
+
+
+def _pull(args: argparse.Namespace) -> int:
+    from conversions.hub import pull_dataset
+
+    ds = pull_dataset(args.repo_id, Path(args.root))
+    print(f"pulled {args.repo_id} into {ds.root}: {ds.meta.total_episodes} episodes, {ds.meta.total_frames} frames")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="dexskills", description="DexSkills for LeRobot: datasets, training helpers, segmentation.")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("convert", help="convert the DexSkills release into two LeRobot v3.0 datasets",
+                       description="Read a release folder (dataset/, LH_dataset/, json_file/LH_final.json) and write "
+                       "OUTPUT/primitives (one episode per demonstration) and OUTPUT/long_horizon (one episode per "
+                       "recording), atomically.")
+    p.add_argument("--raw-dir", default=DEFAULT_DATA, help=f"release folder (default: $DEXSKILLS_DATA or ../shared/dexskills; now {DEFAULT_DATA})")
+    p.add_argument("--output", required=True, help="output folder; receives primitives/ and long_horizon/")
+    p.add_argument("--push-to-hub", metavar="ORG/NAME", help="also push as ORG/NAME_primitives and ORG/NAME_long_horizon (repo ids local/dexskills_* otherwise)")
+    p.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it exists (only once the new conversion is complete)")
+    p.set_defaults(func=_convert)
+
+    p = sub.add_parser("push", help="push a converted dataset to the Hugging Face Hub")
+    p.add_argument("--root", required=True, help="a converted dataset folder, e.g. OUT/primitives")
+    p.add_argument("--repo-id", required=True, help="ORG/NAME on the Hub")
+    p.add_argument("--private", action="store_true", default=None, help="create the Hub repository as private")
+    p.set_defaults(func=_push)
+
+    p = sub.add_parser("pull", help="download a dataset from the Hugging Face Hub")
+    p.add_argument("--repo-id", required=True, help="ORG/NAME on the Hub")
+    p.add_argument("--root", required=True, help="local folder to download into")
+    p.set_defaults(func=_pull)
+
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except (ValueError, FileExistsError, FileNotFoundError, RuntimeError) as exc:
+        print(f"dexskills {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,219 @@
+"""`DexSkillsSimEnv`: the gymnasium env `lerobot-eval --env.type=dexskills_sim` runs.
+
+A thin task layer over the `ur5_allegro` robot with its MuJoCo backend, so the env and
+recordings from the robot share one action path (safety, IK) and one observation path:
+
+- `agent_pos` (27) and `haptic_features` (83): the release's `observation.state` and
+  `observation.haptic_features`, built by `lerobot_dexskills.features` from the robot's
+  observation (LeRobot's `preprocess_observation` maps them to those keys);
+- `environment_state` (7): the task object's position and (w, x, y, z) quaternion, the
+  object location the paper's skill policies assume known.
+
+The action is the robot's 18-d `[ΔEE, ΔFingertip]` in `ACTION_KEYS` order. Every
+`reset()` and `step()` reports `info["is_success"]`, and the episode terminates on success.
+"""
+
+from __future__ import annotations
+
+import os
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+
+from lerobot_dexskills.envs.tasks import make_task
+from lerobot_dexskills.features import HapticFeatureExtractor
+from lerobot_dexskills.layout import FEATURE_DIM, FINGERS, STATE_DIM
+from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS, UR5Allegro, UR5AllegroConfig
+from lerobot_dexskills.sim.robot_description import EE_LINK, PALM_LINK
+from lerobot_dexskills.sim.scene import BOTTLE, N_SPHERES, OBJECTS
+
+ENV_STATE_DIM = 7
+
+
+def raw_frame(obs: dict[str, float]) -> dict[str, np.ndarray]:
+    """The `features.RawSignals` fields of one `ur5_allegro` observation."""
+    return {
+        "hand_joints": np.array([obs[f"{f}_joint{j}.pos"] for f in FINGERS for j in range(4)]),
+        "tactile_norm": np.array([obs[f"{f}.tactile_norm"] for f in FINGERS]),
+        "contact": np.array([obs[f"{f}.contact"] for f in FINGERS]),
+        "ee_pos": np.array([obs[f"ee.pos.{a}"] for a in "xyz"]),
+        "ee_rotvec": np.array([obs[f"ee.rotvec.{a}"] for a in "xyz"]),
+        "fingertip_pose": np.array(
+            [[obs[f"{f}.tip.{c}"] for c in ("x", "y", "z", "qw", "qx", "qy", "qz")] for f in FINGERS]
+        ),
+    }
+
+
+class DexSkillsSimEnv(gym.Env):
+    """UR5 + Allegro in MuJoCo performing one DexSkills task (see module docstring)."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+
+    def __init__(
+        self,
+        task: str,
+        render_mode: str | None = "rgb_array",
+        observation_width: int = 320,
+        observation_height: int = 240,
+        camera: str = "front",
+        robot_config: UR5AllegroConfig | None = None,
+    ):
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"dexskills_sim render_mode must be 'rgb_array' or None, got {render_mode!r}")
+        self.task = task
+        self._task = make_task(task)
+        self.task_description = self._task.description
+        self.render_mode = render_mode
+        self._size, self._camera = (observation_height, observation_width), camera
+        config = robot_config or UR5AllegroConfig(id="dexskills_sim", backend="sim")
+        if config.resolved_backend != "sim":
+            raise ValueError("dexskills_sim runs the simulator: robot_config.backend must be 'sim' or 'auto'")
+        self.metadata = {**self.metadata, "render_fps": config.fps}
+        self.robot = UR5Allegro(config)
+        self.robot.connect()
+        self.sim = self.robot.backend
+        self._features = HapticFeatureExtractor()
+        self._renderer: mujoco.Renderer | None = None
+        m = self.sim.model
+        self._flange = m.site(EE_LINK).id
+        self._object_geoms = {o.name: {g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body(o.name).id}
+                              for o in OBJECTS}  # fmt: skip
+        box = lambda n: gym.spaces.Box(-np.inf, np.inf, (n,), np.float32)  # noqa: E731
+        self.observation_space = gym.spaces.Dict(
+            {"agent_pos": box(STATE_DIM), "haptic_features": box(FEATURE_DIM), "environment_state": box(ENV_STATE_DIM)}
+        )
+        limit = np.array([config.max_ee_step_m] * 3 + [config.max_ee_step_rad] * 3
+                         + [config.max_fingertip_step_m] * 12, dtype=np.float32)  # fmt: skip
+        self.action_space = gym.spaces.Box(-limit, limit, dtype=np.float32)
+
+    # --- simulator helpers the tasks use -------------------------------------------------
+    def object_pos(self, name: str) -> np.ndarray:
+        return self.sim.data.body(name).xpos.copy()
+
+    def object_rot(self, name: str) -> np.ndarray:
+        return self.sim.data.body(name).xmat.reshape(3, 3).copy()
+
+    def flange_pos(self) -> np.ndarray:
+        return self.sim.data.site_xpos[self._flange].copy()
+
+    def contacts(self) -> np.ndarray:
+        """The robot's latest contact flags (4,), as the policy sees them."""
+        return self._last_state[20:24] > 0.5
+
+    def touching(self, name: str) -> bool:
+        """Whether a fingertip contact flag is on and some fingertip touches object `name`."""
+        geoms = self._object_geoms[name]
+        d = self.sim.data
+        tips = set(self.sim._tip_geom.tolist())
+        touch = any((g1 in tips and g2 in geoms) or (g2 in tips and g1 in geoms)
+                    for g1, g2 in zip(d.contact.geom1, d.contact.geom2, strict=True))  # fmt: skip
+        return bool(touch and self.contacts().any())
+
+    def place_object(self, name: str, xy: tuple[float, float], yaw: float) -> None:
+        """Put object `name` at rest on the table at `xy`, rotated by `yaw` about z."""
+        spec = next(o for o in OBJECTS if o.name == name)
+        self._set_free(name, np.array([*xy, spec.size[2] / 2 + 1e-4]), yaw)
+        if name == BOTTLE.name:
+            self._refill_bottle()
+
+    def _set_free(self, name: str, pos: np.ndarray, yaw: float = 0.0, quat: np.ndarray | None = None) -> None:
+        joint = self.sim.model.joint(f"{name}_free")
+        adr, dof = joint.qposadr[0], joint.dofadr[0]
+        q = quat if quat is not None else np.array([np.cos(yaw / 2), 0, 0, np.sin(yaw / 2)])
+        self.sim.data.qpos[adr : adr + 7] = [*pos, *q]
+        self.sim.data.qvel[dof : dof + 6] = 0.0
+
+    def _refill_bottle(self) -> None:
+        """Stack the spheres inside the bottle, wherever it stands."""
+        mujoco.mj_kinematics(self.sim.model, self.sim.data)
+        base, rot = self.object_pos(BOTTLE.name), self.object_rot(BOTTLE.name)
+        for i in range(N_SPHERES):
+            layer, k = divmod(i, 4)
+            local = np.array([0.012 * (1 if k % 2 else -1), 0.012 * (1 if k // 2 else -1),
+                              -BOTTLE.size[2] / 2 + 0.015 + 0.02 * layer])  # fmt: skip
+            self._set_free(f"sphere_{i}", base + rot @ local)
+
+    def spheres_out(self) -> int:
+        """How many spheres are outside the bottle's shell."""
+        base, rot = self.object_pos(BOTTLE.name), self.object_rot(BOTTLE.name)
+        half = np.array(BOTTLE.size) / 2
+        local = [rot.T @ (self.sim.data.body(f"sphere_{i}").xpos - base) for i in range(N_SPHERES)]
+        return int(sum(np.any(np.abs(p) > half) for p in local))
+
+    def move_hand(self, flange_pos: np.ndarray, flange_rot: np.ndarray, hand: np.ndarray) -> None:
+        """Teleport the robot to the IK solution of a flange pose with hand joints `hand`."""
+        k = self.robot.kinematics
+        q = self.sim.read().q
+        q[6:] = hand
+        tips = k.state(q).tips_in_palm
+        for _ in range(10):  # from afar the IK needs more iterations than one control step
+            q = k.solve(q, flange_pos, flange_rot, tips)
+        self.sim.set_robot(q)
+
+    def hold_bottle(self, pos: np.ndarray) -> None:
+        """Place the bottle upright at `pos`, filled, and weld it to the palm where it is."""
+        m, d = self.sim.model, self.sim.data
+        self._set_free(BOTTLE.name, pos)
+        self._refill_bottle()
+        mujoco.mj_kinematics(m, d)
+        eq = m.equality("bottle_in_hand").id
+        palm, bottle = d.body(PALM_LINK), d.body(BOTTLE.name)
+        # Weld data: anchor (3), then body2's pose relative to body1 (pos 3, quat 4).
+        rel_rot = palm.xmat.reshape(3, 3).T @ bottle.xmat.reshape(3, 3)
+        quat = np.zeros(4)
+        mujoco.mju_mat2Quat(quat, rel_rot.ravel())
+        m.eq_data[eq, 3:6] = palm.xmat.reshape(3, 3).T @ (bottle.xpos - palm.xpos)
+        m.eq_data[eq, 6:10] = quat
+        d.eq_active[eq] = 1
+
+    # --- gymnasium API --------------------------------------------------------------------
+    def _observe(self) -> dict[str, np.ndarray]:
+        state, features = self._features.step(raw_frame(self.robot.get_observation()))
+        self._last_state = state
+        body = self.sim.data.body(self._task.object_name)
+        return {
+            "agent_pos": state.astype(np.float32),
+            "haptic_features": features.astype(np.float32),
+            "environment_state": np.concatenate([body.xpos, body.xquat]).astype(np.float32),
+        }
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.sim.reset(self.sim.read().q)
+        self._task.reset(self, self.np_random)
+        mujoco.mj_forward(self.sim.model, self.sim.data)
+        self.robot.sync_targets()
+        self._features.reset()
+        obs = self._observe()
+        return obs, {"is_success": self._task.is_success(self), "task": self.task}
+
+    def step(self, action: np.ndarray):
+        action = np.asarray(action, dtype=np.float64).reshape(-1)
+        if action.shape != (len(ACTION_KEYS),):
+            raise ValueError(f"dexskills_sim action must have {len(ACTION_KEYS)} values, got shape {action.shape}")
+        self.robot.send_action(dict(zip(ACTION_KEYS, action.tolist(), strict=True)))
+        obs = self._observe()
+        success = self._task.is_success(self)
+        return obs, float(success), success, False, {"is_success": success, "task": self.task}
+
+    def render(self) -> np.ndarray:
+        """An RGB frame (H, W, 3) from the scene camera; needs a GL backend (MUJOCO_GL=egl)."""
+        if self._renderer is None:
+            try:
+                self._renderer = mujoco.Renderer(self.sim.model, *self._size)
+            except Exception as e:  # the GL error types differ per backend
+                raise RuntimeError(
+                    f"dexskills_sim cannot render: no working OpenGL backend (MUJOCO_GL="
+                    f"{os.environ.get('MUJOCO_GL', 'unset')!r}: {e}). Set MUJOCO_GL=egl (GPU or Mesa EGL) "
+                    "or MUJOCO_GL=osmesa, or pass render_mode=None and do not call render()."
+                ) from e
+        self._renderer.update_scene(self.sim.data, camera=self._camera)
+        return self._renderer.render()
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        if self.robot.is_connected:
+            self.robot.disconnect()

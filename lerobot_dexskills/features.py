@@ -1,0 +1,212 @@
+"""The release's 27-d state and 83-d haptic features, computed from raw robot signals.
+
+New recordings (simulated or real) must look like the released frames to models trained
+on them, so this module rebuilds the features in the release's layout
+(`lerobot_dexskills.layout`) from 20 Hz raw signals. Two conventions:
+
+* ``"release"`` reproduces the released data, quirks included: velocities are
+  ``-10 * (x[t] - x[t-6])`` (a 6-sample lag, sign reversed, scaled as if the lag were
+  0.1 s), fingertip "velocities" are ``10 * |x[t] - x[t-6]|`` of the 7 pose numbers
+  (so quaternion sign flips give spikes up to 20), the EE direction applies the 0.02
+  dead-band to those scaled values, and tactile norm 1 is a copy of norm 0 (dims 16 and
+  17 are equal in every released frame).
+* ``"physical"`` uses the same 6-sample lag but SI units and signs: m/s, rad/s (the
+  rotation vector of R[t] R[t-6]^-1 over 0.3 s), signed fingertip velocities and the
+  quaternion derivative with sign flips removed; the dead-band is 0.02 m/s, as in the
+  paper; all four tactile norms are kept.
+
+Start of a recording: a sample with fewer than 6 samples of history uses the first
+sample as its history, as if the robot rested before recording started (velocity 0 at
+t = 0). The released long-horizon recordings start at rest and agree with this to noise
+level; their pre-recording frames (in the first windows only) hold a stale history from
+an earlier recording, which cannot and should not be reproduced.
+
+Dims 9-11 (EE angular velocity): the release's values are only approximately
+``-10 * (r[t] - r[t-6])`` of its rotation vectors (off by up to 0.18 while the wrist turns
+fast); the exact source is not in the release, and this module uses that difference.
+
+Dims 71-82 (triu of the log covariance of fingertip positions / velocities): the release
+does not document them and no tested definition reproduces them (see
+examples/verify_features.py). This module uses ``triu(logm(cov + 1e-6 I))`` of the
+covariance of the 4 fingertips' xyz (positions for 71-76, velocities for 77-82): a
+well-defined stand-in whose values differ from the release's.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from lerobot_dexskills.layout import (
+    FEAT_EE_ANGVEL,
+    FEAT_EE_DIR,
+    FEAT_EE_ROTVEC,
+    FEAT_EE_VEL,
+    FEAT_FINGERTIP_POSE,
+    FEAT_FINGERTIP_VEL,
+    FEAT_POS_LOGCOV,
+    FEAT_VEL_LOGCOV,
+    FEATURE_DIM,
+    FPS,
+    STATE_CONTACT,
+    STATE_DIM,
+    STATE_EE_POS,
+    STATE_HAND_JOINTS,
+    STATE_TACTILE_NORM,
+)
+
+Convention = Literal["release", "physical"]
+LAG = 6  # samples between the two poses a velocity compares
+RELEASE_SCALE = 10.0  # the release divides by 0.1 s although 6 samples are 0.3 s
+DEAD_BAND = 0.02  # |velocity| below this is direction 0
+COV_EPS = 1e-6  # floor added to the covariance so its log exists when fingertips are still
+
+_SHAPES: dict[str, tuple[int, ...]] = {
+    "hand_joints": (16,),
+    "tactile_norm": (4,),
+    "contact": (4,),
+    "ee_pos": (3,),
+    "ee_rotvec": (3,),
+    "fingertip_pose": (4, 7),
+}
+
+
+@dataclass
+class RawSignals:
+    """Time series at 20 Hz (first axis T) of what the robot measures.
+
+    `tactile_norm` is on the release's scale [0.0293, 1]; `contact` is 0/1;
+    `fingertip_pose` is position (3) then unit quaternion (4) per fingertip.
+    """
+
+    hand_joints: np.ndarray  # [T,16] rad
+    tactile_norm: np.ndarray  # [T,4]
+    contact: np.ndarray  # [T,4]
+    ee_pos: np.ndarray  # [T,3] m
+    ee_rotvec: np.ndarray  # [T,3] rad
+    fingertip_pose: np.ndarray  # [T,4,7]
+
+    def __post_init__(self) -> None:
+        lengths = set()
+        for name, shape in _SHAPES.items():
+            value = np.asarray(getattr(self, name), dtype=np.float64)
+            if value.ndim != 1 + len(shape) or value.shape[1:] != shape or len(value) == 0:
+                raise ValueError(f"RawSignals.{name}: expected shape [T,{','.join(map(str, shape))}] "
+                                 f"with T >= 1, got {list(value.shape)}")
+            if not np.isfinite(value).all():
+                raise ValueError(f"RawSignals.{name}: contains NaN or inf")
+            lengths.add(len(value))
+            setattr(self, name, value)
+        if len(lengths) > 1:
+            raise ValueError(f"RawSignals: fields have different lengths T: "
+                             f"{ {n: len(getattr(self, n)) for n in _SHAPES} }")
+        if not np.isin(self.contact, (0.0, 1.0)).all():
+            raise ValueError("RawSignals.contact: expected values 0 or 1")
+
+    def __len__(self) -> int:
+        return len(self.ee_pos)
+
+
+def raw_from_release(state: np.ndarray, features: np.ndarray) -> RawSignals:
+    """The raw signals contained in released frames `state [T,27]`, `features [T,83]`."""
+    return RawSignals(
+        hand_joints=state[:, STATE_HAND_JOINTS],
+        tactile_norm=state[:, STATE_TACTILE_NORM],
+        contact=state[:, STATE_CONTACT],
+        ee_pos=state[:, STATE_EE_POS],
+        ee_rotvec=features[:, FEAT_EE_ROTVEC],
+        fingertip_pose=features[:, FEAT_FINGERTIP_POSE].reshape(-1, 4, 7),
+    )
+
+
+def _lagged(x: np.ndarray) -> np.ndarray:
+    """x[t - LAG], with the first sample standing in for the history before it."""
+    return x[np.maximum(np.arange(len(x)) - LAG, 0)]
+
+
+def _triu_logcov(points: np.ndarray) -> np.ndarray:
+    """[T,4,3] -> [T,6]: triu (row-major) of logm(cov over the 4 fingertips + eps I)."""
+    centred = points - points.mean(axis=1, keepdims=True)
+    cov = np.einsum("tfi,tfj->tij", centred, centred) / (points.shape[1] - 1) + COV_EPS * np.eye(3)
+    eigval, eigvec = np.linalg.eigh(cov)
+    logm = np.einsum("tik,tk,tjk->tij", eigvec, np.log(eigval), eigvec)
+    return logm[:, *np.triu_indices(3)]
+
+
+def _velocities(raw: RawSignals, convention: Convention) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """EE linear, EE angular and fingertip [T,4,7] velocities in the chosen convention."""
+    pose, pose_then = raw.fingertip_pose, _lagged(raw.fingertip_pose)
+    if convention == "release":
+        return (-RELEASE_SCALE * (raw.ee_pos - _lagged(raw.ee_pos)),
+                -RELEASE_SCALE * (raw.ee_rotvec - _lagged(raw.ee_rotvec)),
+                RELEASE_SCALE * np.abs(pose - pose_then))
+    if convention != "physical":
+        raise ValueError(f"convention must be 'release' or 'physical', got {convention!r}")
+    dt = LAG / FPS
+    rotation = Rotation.from_rotvec(raw.ee_rotvec)
+    angvel = (rotation * Rotation.from_rotvec(_lagged(raw.ee_rotvec)).inv()).as_rotvec() / dt
+    quat_then = pose_then[..., 3:]
+    quat_then = quat_then * np.where(np.sum(pose[..., 3:] * quat_then, axis=-1, keepdims=True) < 0, -1.0, 1.0)
+    tip_vel = np.concatenate([pose[..., :3] - pose_then[..., :3], pose[..., 3:] - quat_then], axis=-1) / dt
+    return (raw.ee_pos - _lagged(raw.ee_pos)) / dt, angvel, tip_vel
+
+
+def compute_features(raw: RawSignals, convention: Convention = "release") -> tuple[np.ndarray, np.ndarray]:
+    """State [T,27] and haptic features [T,83] in the release's layout (see module doc)."""
+    ee_vel, ee_angvel, tip_vel = _velocities(raw, convention)
+    tactile = raw.tactile_norm.copy()
+    if convention == "release":
+        tactile[:, 1] = tactile[:, 0]
+    state = np.zeros((len(raw), STATE_DIM))
+    state[:, STATE_HAND_JOINTS] = raw.hand_joints
+    state[:, STATE_TACTILE_NORM] = tactile
+    state[:, STATE_CONTACT] = raw.contact
+    state[:, STATE_EE_POS] = raw.ee_pos
+    feat = np.zeros((len(raw), FEATURE_DIM))  # dims 12-14 stay 0, as released
+    feat[:, FEAT_EE_DIR] = np.where(ee_vel > DEAD_BAND, 1.0, np.where(ee_vel < -DEAD_BAND, -1.0, 0.0))
+    feat[:, FEAT_EE_VEL] = ee_vel
+    feat[:, FEAT_EE_ROTVEC] = raw.ee_rotvec
+    feat[:, FEAT_EE_ANGVEL] = ee_angvel
+    feat[:, FEAT_FINGERTIP_POSE] = raw.fingertip_pose.reshape(len(raw), -1)
+    feat[:, FEAT_FINGERTIP_VEL] = tip_vel.reshape(len(raw), -1)
+    feat[:, FEAT_POS_LOGCOV] = _triu_logcov(raw.fingertip_pose[..., :3])
+    feat[:, FEAT_VEL_LOGCOV] = _triu_logcov(tip_vel[..., :3])
+    return state, feat
+
+
+class HapticFeatureExtractor:
+    """Online `compute_features`: one raw sample in, that sample's state and features out.
+
+    It keeps the last LAG + 1 samples and runs `compute_features` over them, so online
+    and batch results are identical by construction.
+    """
+
+    def __init__(self, convention: Convention = "release") -> None:
+        self.convention: Convention = convention
+        self._history: deque[RawSignals] = deque(maxlen=LAG + 1)
+
+    def reset(self) -> None:
+        """Forget the history: the next sample starts a new recording."""
+        self._history.clear()
+
+    def step(self, frame: Mapping[str, np.ndarray] | RawSignals) -> tuple[np.ndarray, np.ndarray]:
+        """Add one sample (RawSignals field names -> per-sample arrays, or a RawSignals of
+        length 1) and return its `state [27]` and `features [83]`."""
+        if isinstance(frame, RawSignals):
+            if len(frame) != 1:
+                raise ValueError(f"step takes one sample, got a RawSignals of length {len(frame)}")
+            sample = frame
+        else:
+            missing = set(_SHAPES) - set(frame)
+            if missing:
+                raise ValueError(f"step: frame lacks {sorted(missing)}")
+            sample = RawSignals(**{name: np.asarray(frame[name])[None] for name in _SHAPES})
+        self._history.append(sample)
+        raw = RawSignals(**{n: np.concatenate([getattr(h, n) for h in self._history]) for n in _SHAPES})
+        state, feat = compute_features(raw, self.convention)
+        return state[-1], feat[-1]

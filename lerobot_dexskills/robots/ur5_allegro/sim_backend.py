@@ -1,0 +1,88 @@
+"""The MuJoCo backend of `ur5_allegro`: the scene of `lerobot_dexskills.sim.scene`.
+
+`command()` writes the joint targets and advances the physics by one control period
+(1/fps), so simulated time advances with the control loop. Fingertip forces are the net
+contact force on each fingertip sphere (`mj_contactForce` over the contacts touching it,
+summed, in the fingertip frame): what a 3-axis magnetic tactile sensor reports. They are
+sampled once per control period, at its last physics step.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from lerobot_dexskills.robots.ur5_allegro.backend import BackendReading
+from lerobot_dexskills.sim.robot_description import ARM_JOINTS, FINGERTIP_LINKS, HAND_JOINTS
+from lerobot_dexskills.sim.scene import ARM_HOME, build_model
+
+
+class MujocoBackend:
+    """Simulated UR5 + Allegro + tactile fingertips."""
+
+    name = "sim"
+
+    def __init__(self, fps: int):
+        self.fps = fps
+        self.model: mujoco.MjModel | None = None
+        self.data: mujoco.MjData | None = None
+
+    @property
+    def is_connected(self) -> bool:
+        return self.data is not None
+
+    def connect(self) -> None:
+        m = self.model = build_model()
+        self.data = mujoco.MjData(m)
+        joints = (*ARM_JOINTS, *HAND_JOINTS)
+        self._qadr = np.array([m.joint(n).qposadr[0] for n in joints])
+        self._vadr = np.array([m.joint(n).dofadr[0] for n in joints])
+        self._act = np.array([m.actuator(n).id for n in joints])
+        self._tip_geom = np.array([
+            next(g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body(link).id and m.geom_contype[g])
+            for link in FINGERTIP_LINKS
+        ])  # fmt: skip
+        self._tip_site = np.array([m.site(link).id for link in FINGERTIP_LINKS])
+        self.substeps = round(1.0 / (self.fps * m.opt.timestep))
+        if self.substeps < 1:
+            raise ValueError(f"control rate {self.fps} Hz is faster than the physics step {m.opt.timestep} s")
+        self.reset(np.array([*ARM_HOME, *np.zeros(len(HAND_JOINTS))]))
+
+    def reset(self, q: np.ndarray) -> None:
+        """Put the robot at joint angles `q` (22,) at rest, objects at the scene's defaults."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.set_robot(q)
+
+    def set_robot(self, q: np.ndarray) -> None:
+        """Place the robot at `q` (22,) at rest, holding that pose."""
+        self.data.qpos[self._qadr] = q
+        self.data.qvel[self._vadr] = 0.0
+        self.data.ctrl[self._act] = q
+        mujoco.mj_forward(self.model, self.data)
+
+    def read(self) -> BackendReading:
+        d = self.data
+        return BackendReading(q=d.qpos[self._qadr].copy(), dq=d.qvel[self._vadr].copy(),
+                              fingertip_force=self._fingertip_forces())  # fmt: skip
+
+    def _fingertip_forces(self) -> np.ndarray:
+        m, d = self.model, self.data
+        forces = np.zeros((len(FINGERTIP_LINKS), 3))
+        wrench = np.zeros(6)
+        geom1, geom2 = d.contact.geom1, d.contact.geom2
+        for tip, geom in enumerate(self._tip_geom):
+            for i in np.flatnonzero((geom1 == geom) | (geom2 == geom)):
+                mujoco.mj_contactForce(m, d, i, wrench)
+                # The contact frame's first row is the normal, from geom1 to geom2; the
+                # force is the one geom1 exerts on geom2.
+                f_world = d.contact.frame[i].reshape(3, 3).T @ wrench[:3]
+                sign = 1.0 if geom2[i] == geom else -1.0
+                forces[tip] += sign * d.site_xmat[self._tip_site[tip]].reshape(3, 3).T @ f_world
+        return forces
+
+    def command(self, q_target: np.ndarray) -> None:
+        self.data.ctrl[self._act] = q_target
+        mujoco.mj_step(self.model, self.data, nstep=self.substeps)
+
+    def disconnect(self) -> None:
+        self.model = self.data = None

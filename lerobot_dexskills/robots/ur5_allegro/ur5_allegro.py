@@ -1,0 +1,199 @@
+"""The `ur5_allegro` LeRobot robot: UR5 + Allegro + tactile fingertips, sim or hardware.
+
+Observations follow LeRobot's flat `key: float` convention (see `OBSERVATION_KEYS`);
+actions are the paper's `a = [ΔEE, ΔFingertip]` (`ACTION_KEYS`):
+
+- `ee.delta.{x,y,z}`: flange translation (m, base frame), `ee.delta.{rx,ry,rz}`: flange
+  rotation (rotation vector, rad, base frame, applied on the left);
+- `finger{i}.delta.{x,y,z}`: fingertip translation (m) in the palm frame.
+
+Increments accumulate on a target pose that always stays reachable (the target is reset
+to what the IK achieved), and the IK turns it into joint targets each control step.
+Safety, enforced here and logged whenever it changes an action: non-finite actions are
+refused (the robot holds its target), increments are capped, the flange stays inside the
+workspace box, joints inside their limits, and a fingertip above the force limit does not
+push further into its contact. `send_action` returns the increments actually applied.
+"""
+
+from __future__ import annotations
+
+import logging
+from functools import cached_property
+
+import numpy as np
+from lerobot.robots.robot import Robot
+from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
+from scipy.spatial.transform import Rotation
+
+from lerobot_dexskills.layout import FINGERS, XYZ
+from lerobot_dexskills.robots.ur5_allegro.backend import Ur5AllegroBackend
+from lerobot_dexskills.robots.ur5_allegro.config_ur5_allegro import UR5AllegroConfig
+from lerobot_dexskills.robots.ur5_allegro.tactile import TactileFilter
+from lerobot_dexskills.sim.kinematics import N_ARM, Ur5AllegroKinematics
+
+logger = logging.getLogger(__name__)
+
+QUAT = ("qw", "qx", "qy", "qz")
+EE_ACTION_KEYS = [f"ee.delta.{a}" for a in (*XYZ, "rx", "ry", "rz")]
+FINGERTIP_ACTION_KEYS = [f"{f}.delta.{a}" for f in FINGERS for a in XYZ]
+ACTION_KEYS = EE_ACTION_KEYS + FINGERTIP_ACTION_KEYS
+OBSERVATION_KEYS = (
+    [f"ee.pos.{a}" for a in XYZ]
+    + [f"ee.rotvec.{a}" for a in XYZ]
+    + [f"ee.vel.{a}" for a in XYZ]
+    + [f"ee.angvel.{a}" for a in XYZ]
+    + [f"{f}_joint{j}.pos" for f in FINGERS for j in range(4)]
+    + [f"{f}.tip.{c}" for f in FINGERS for c in (*XYZ, *QUAT)]
+    + [f"{f}.force.{a}" for f in FINGERS for a in XYZ]
+    + [f"{f}.tactile_norm" for f in FINGERS]
+    + [f"{f}.contact" for f in FINGERS]
+)
+
+
+def make_backend(config: UR5AllegroConfig) -> Ur5AllegroBackend:
+    """The backend the config asks for (`auto`: hardware when configured, else sim)."""
+    backend = config.resolved_backend
+    if backend == "sim":
+        from lerobot_dexskills.robots.ur5_allegro.sim_backend import MujocoBackend
+
+        return MujocoBackend(config.fps)
+    raise NotImplementedError(
+        "the ur5_allegro hardware backend (UR RTDE + Allegro CAN) is not available in this release; "
+        "use backend='sim' or leave ur5_host unset"
+    )
+
+
+class UR5Allegro(Robot):
+    """UR5 arm with an Allegro hand and four tactile fingertips (see module docstring)."""
+
+    config_class = UR5AllegroConfig
+    name = "ur5_allegro"
+
+    def __init__(self, config: UR5AllegroConfig):
+        super().__init__(config)
+        self.config = config
+        self.backend = make_backend(config)
+        self.kinematics = Ur5AllegroKinematics()
+        self.tactile = TactileFilter(config.fps, config.tactile_cutoff_hz, config.tactile_saturation_n,
+                                     config.contact_threshold_n)  # fmt: skip
+        self._ws_min, self._ws_max = np.array(config.workspace_min), np.array(config.workspace_max)
+        self._q_target: np.ndarray | None = None
+
+    @cached_property
+    def observation_features(self) -> dict[str, type]:
+        return dict.fromkeys(OBSERVATION_KEYS, float)
+
+    @cached_property
+    def action_features(self) -> dict[str, type]:
+        return dict.fromkeys(ACTION_KEYS, float)
+
+    @property
+    def is_connected(self) -> bool:
+        return self.backend.is_connected
+
+    @property
+    def is_calibrated(self) -> bool:
+        return True  # the UR5 and Allegro report calibrated joint angles
+
+    def calibrate(self) -> None:
+        """Nothing to calibrate: both drivers report joint angles in radians."""
+
+    def configure(self) -> None:
+        """Nothing to configure beyond the config: gains live in the backend."""
+
+    def connect(self, calibrate: bool = True) -> None:
+        if self.is_connected:
+            raise DeviceAlreadyConnectedError(f"{self} is already connected")
+        if self.config.backend == "auto" and self.backend.name == "sim":
+            logger.info("%s: no hardware configured (ur5_host unset), using the MuJoCo simulator", self)
+        self.backend.connect()
+        self.sync_targets()
+        logger.info("%s connected (backend: %s)", self, self.backend.name)
+
+    def sync_targets(self) -> None:
+        """Make the held target the measured pose (after connecting or a simulator reset)."""
+        self._require_connected()
+        self._q_target = self.backend.read().q
+        self.tactile.reset()
+
+    def _require_connected(self) -> None:
+        if not self.is_connected:
+            raise DeviceNotConnectedError(f"{self} is not connected: call `connect()` first")
+
+    def get_observation(self) -> dict[str, float]:
+        self._require_connected()
+        reading = self.backend.read()
+        k = self.kinematics.state(reading.q)
+        vel, angvel = self.kinematics.ee_twist(reading.q, reading.dq)
+        tactile_norm, contact = self.tactile.update(reading.fingertip_force)
+        values = np.concatenate([
+            k.ee_pos, Rotation.from_matrix(k.ee_rot).as_rotvec(), vel, angvel, reading.q[N_ARM:],
+            np.hstack([k.fingertip_pos, k.fingertip_quat]).ravel(), reading.fingertip_force.ravel(),
+            tactile_norm, contact,
+        ])  # fmt: skip
+        return dict(zip(OBSERVATION_KEYS, values.tolist(), strict=True))
+
+    def send_action(self, action: dict[str, float]) -> dict[str, float]:
+        self._require_connected()
+        missing = [key for key in ACTION_KEYS if key not in action]
+        if missing:
+            raise KeyError(f"ur5_allegro action lacks {missing}; expected keys {ACTION_KEYS}")
+        delta = np.array([float(action[key]) for key in ACTION_KEYS])
+        delta = self._safe_increment(delta)
+        q_target = self._apply(delta)
+        self.backend.command(q_target)
+        return dict(zip(ACTION_KEYS, delta.tolist(), strict=True))
+
+    def _safe_increment(self, delta: np.ndarray) -> np.ndarray:
+        """Refuse non-finite actions, cap each increment, respect the fingertip-force limit."""
+        c = self.config
+        if not np.all(np.isfinite(delta)):
+            logger.warning("%s: refused a non-finite action %s; holding the current target", self, delta)
+            return np.zeros_like(delta)
+        parts = [(delta[0:3], c.max_ee_step_m, "ee translation"), (delta[3:6], c.max_ee_step_rad, "ee rotation")]
+        parts += [(delta[6 + 3 * i : 9 + 3 * i], c.max_fingertip_step_m, f"{f} translation")
+                  for i, f in enumerate(FINGERS)]  # fmt: skip
+        for part, cap, what in parts:
+            norm = np.linalg.norm(part)
+            if norm > cap:
+                logger.warning("%s: %s increment %.4f capped to %.4f", self, what, norm, cap)
+                part *= cap / norm  # views into `delta`
+        over = np.flatnonzero(self.tactile.filtered_n > c.max_fingertip_force_n)
+        if over.size == 0:
+            return delta
+        reading = self.backend.read()
+        frames = self.kinematics.state(reading.q)
+        for i in over:
+            f, force = FINGERS[i], reading.fingertip_force[i]
+            magnitude = np.linalg.norm(force)
+            if magnitude == 0:
+                continue
+            # The force on the fingertip points out of the object; moving against it pushes in.
+            tip_rot = Rotation.from_quat(frames.fingertip_quat[i], scalar_first=True).as_matrix()
+            normal = frames.palm_rot.T @ tip_rot @ (force / magnitude)
+            step = delta[6 + 3 * i : 9 + 3 * i]
+            into = min(float(step @ normal), 0.0)
+            if into < 0:
+                logger.warning("%s: %s above the %.1f N force limit, not pushing further in", self, f,
+                               c.max_fingertip_force_n)  # fmt: skip
+                step -= into * normal
+        return delta
+
+    def _apply(self, delta: np.ndarray) -> np.ndarray:
+        """Integrate the increments on the held target, clip to the workspace, solve the IK."""
+        k = self.kinematics.state(self._q_target)
+        ee_pos = np.clip(k.ee_pos + delta[0:3], self._ws_min, self._ws_max)
+        if not np.allclose(ee_pos, k.ee_pos + delta[0:3]):
+            logger.warning("%s: end-effector target clipped to the workspace %s..%s", self, self._ws_min,
+                           self._ws_max)  # fmt: skip
+            delta[0:3] = ee_pos - k.ee_pos
+        ee_rot = Rotation.from_rotvec(delta[3:6]).as_matrix() @ k.ee_rot
+        tips = k.tips_in_palm + delta[6:].reshape(4, 3)
+        self._q_target = self.kinematics.solve(self._q_target, ee_pos, ee_rot, tips)  # within joint limits
+        return self._q_target
+
+    def disconnect(self) -> None:
+        self._require_connected()
+        self.backend.disconnect()
+        self._q_target = None
+        logger.info("%s disconnected", self)

@@ -1,0 +1,1 @@
+"""The MuJoCo twin of the DexSkills setup: scene, Pinocchio kinematics and IK."""

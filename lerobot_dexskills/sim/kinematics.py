@@ -1,0 +1,147 @@
+"""Pinocchio kinematics of the UR5 + Allegro: poses, velocities and inverse kinematics.
+
+Backend-agnostic on purpose: a hardware backend only measures joint angles and forces,
+so the robot derives the end-effector pose and velocity and the fingertip poses from
+them with this model, in simulation and on hardware alike. The model is built from the
+same URDF as the MuJoCo scene (`robot_description`).
+
+IK is damped least squares, solved in two decoupled parts because the action is: the
+arm (6 joints) tracks the flange pose; each finger (4 joints) tracks its fingertip
+position in the palm frame, which depends on that finger's joints only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pinocchio as pin
+
+from lerobot_dexskills.sim.robot_description import (
+    ARM_JOINTS,
+    EE_LINK,
+    FINGERTIP_LINKS,
+    HAND_JOINTS,
+    PALM_LINK,
+    ur5_allegro_urdf,
+)
+
+N_ARM, N_HAND = len(ARM_JOINTS), len(HAND_JOINTS)
+NQ = N_ARM + N_HAND
+_LWA = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+
+
+@dataclasses.dataclass
+class KinematicState:
+    """Frames of one configuration, all in the robot base (world) frame."""
+
+    ee_pos: np.ndarray  # (3,) flange position (m)
+    ee_rot: np.ndarray  # (3, 3) flange orientation
+    palm_pos: np.ndarray  # (3,)
+    palm_rot: np.ndarray  # (3, 3)
+    fingertip_pos: np.ndarray  # (4, 3)
+    fingertip_quat: np.ndarray  # (4, 4) unit quaternions, (w, x, y, z)
+
+    @property
+    def tips_in_palm(self) -> np.ndarray:
+        """Fingertip positions (4, 3) in the palm frame: the frame of fingertip actions."""
+        return (self.fingertip_pos - self.palm_pos) @ self.palm_rot
+
+
+@dataclasses.dataclass(frozen=True)
+class IKParams:
+    """Damped-least-squares settings; the defaults converge in 2-3 iterations at 20 Hz steps."""
+
+    iterations: int = 4  # Gauss-Newton iterations per solve
+    damping: float = 1e-3  # Levenberg damping (squared singular-value floor)
+    rot_weight: float = 0.3  # m per rad: weight of orientation against position error
+    tol: float = 1e-4  # stop when every residual is below this (m / weighted rad)
+
+
+class Ur5AllegroKinematics:
+    """Pinocchio model of the robot, joint vector ordered `ARM_JOINTS + HAND_JOINTS`."""
+
+    def __init__(self, ik: IKParams | None = None):
+        self.model = pin.buildModelFromXML(ur5_allegro_urdf())
+        self.data = self.model.createData()
+        self.ik = ik or IKParams()
+        # Pinocchio orders joints depth first (thumb before middle finger): map to ours.
+        self._qi = np.array([self.model.joints[self.model.getJointId(n)].idx_q for n in (*ARM_JOINTS, *HAND_JOINTS)])
+        if self.model.nq != NQ or sorted(self._qi) != list(range(NQ)):
+            raise RuntimeError(f"the URDF does not have the expected {NQ} revolute joints: {list(self.model.names)}")
+        self.lower = self.model.lowerPositionLimit[self._qi]
+        self.upper = self.model.upperPositionLimit[self._qi]
+        self._ee = self.model.getFrameId(EE_LINK)
+        self._palm = self.model.getFrameId(PALM_LINK)
+        self._tips = [self.model.getFrameId(name) for name in FINGERTIP_LINKS]
+
+    def _pin(self, q: np.ndarray) -> np.ndarray:
+        """Our joint order -> Pinocchio's."""
+        out = np.empty(NQ)
+        out[self._qi] = q
+        return out
+
+    def _forward(self, q: np.ndarray) -> None:
+        pin.framesForwardKinematics(self.model, self.data, self._pin(q))
+
+    def _jacobian(self, frame: int) -> np.ndarray:
+        """Frame Jacobian (6, 22) with columns in our joint order (after `_forward`)."""
+        return pin.getFrameJacobian(self.model, self.data, frame, _LWA)[:, self._qi]
+
+    def state(self, q: np.ndarray) -> KinematicState:
+        """Frames at joint angles `q` (22,)."""
+        self._forward(q)
+        frames = self.data.oMf
+        tips = [frames[i] for i in self._tips]
+        quats = np.array([pin.Quaternion(t.rotation).coeffs()[[3, 0, 1, 2]] for t in tips])
+        return KinematicState(
+            ee_pos=frames[self._ee].translation.copy(),
+            ee_rot=frames[self._ee].rotation.copy(),
+            palm_pos=frames[self._palm].translation.copy(),
+            palm_rot=frames[self._palm].rotation.copy(),
+            fingertip_pos=np.array([t.translation for t in tips]),
+            fingertip_quat=quats,
+        )
+
+    def ee_twist(self, q: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Flange linear (m/s) and angular (rad/s) velocity in the base frame."""
+        pin.forwardKinematics(self.model, self.data, self._pin(q), self._pin(dq))
+        pin.updateFramePlacements(self.model, self.data)
+        v = pin.getFrameVelocity(self.model, self.data, self._ee, _LWA)
+        return v.linear.copy(), v.angular.copy()
+
+    def solve(
+        self, q: np.ndarray, ee_pos: np.ndarray, ee_rot: np.ndarray, tips_in_palm: np.ndarray
+    ) -> np.ndarray:
+        """Joint targets (22,) within the joint limits that best reach the flange pose
+        (`ee_pos`, `ee_rot`) and the palm-frame fingertip positions (4, 3), from `q`."""
+        p = self.ik
+        q = np.clip(np.asarray(q, dtype=float).copy(), self.lower, self.upper)
+        weights = np.array([1, 1, 1, p.rot_weight, p.rot_weight, p.rot_weight])
+        target = pin.SE3(ee_rot, ee_pos)
+        for _ in range(p.iterations):
+            self._forward(q)
+            pin.computeJointJacobians(self.model, self.data, self._pin(q))
+            current = self.data.oMf[self._ee]
+            err = np.concatenate([target.translation - current.translation,
+                                  pin.log3(target.rotation @ current.rotation.T)])  # fmt: skip
+            palm = self.data.oMf[self._palm]
+            tip_err, tip_jac = [], []
+            for i, frame in enumerate(self._tips):
+                tip = palm.rotation.T @ (self.data.oMf[frame].translation - palm.translation)
+                tip_err.append(tips_in_palm[i] - tip)
+                jac = self._jacobian(frame)[:3]
+                tip_jac.append(palm.rotation.T @ jac[:, N_ARM + 4 * i : N_ARM + 4 * i + 4])
+            if max(np.abs(err * weights).max(), np.abs(np.array(tip_err)).max()) < p.tol:
+                break
+            jac = self._jacobian(self._ee)[:, :N_ARM] * weights[:, None]
+            q[:N_ARM] += _dls(jac, err * weights, p.damping)
+            for i in range(4):
+                q[N_ARM + 4 * i : N_ARM + 4 * i + 4] += _dls(tip_jac[i], tip_err[i], p.damping)
+            q = np.clip(q, self.lower, self.upper)
+        return q
+
+
+def _dls(jac: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray:
+    """Damped least-squares step J^T (J J^T + λ I)^-1 e."""
+    return jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(jac.shape[0]), err)

@@ -1,0 +1,167 @@
+"""lerobot_dexskills.features: synthetic unit tests and the matches found on the release."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from lerobot_dexskills.features import HapticFeatureExtractor, RawSignals, compute_features, raw_from_release
+from lerobot_dexskills.layout import (
+    FEAT_EE_ANGVEL, FEAT_EE_DIR, FEAT_EE_VEL, FEAT_FINGERTIP_VEL, FEAT_POS_LOGCOV, FEAT_UNUSED,
+    FEAT_VEL_LOGCOV, FEATURE_DIM, STATE_DIM, STATE_TACTILE_NORM,
+)
+
+DATA = Path(os.environ.get("DEXSKILLS_DATA", Path(__file__).resolve().parents[1] / "../shared/dexskills"))
+
+
+def synthetic(T: int = 40, seed: int = 0) -> RawSignals:
+    rng = np.random.default_rng(seed)
+    quat = rng.normal(size=(T, 4, 4))
+    quat /= np.linalg.norm(quat, axis=-1, keepdims=True)
+    tips = np.concatenate([rng.normal(scale=0.05, size=(T, 4, 3)), quat], axis=-1)
+    return RawSignals(
+        hand_joints=rng.normal(size=(T, 16)),
+        tactile_norm=rng.uniform(0.0293, 1, size=(T, 4)),
+        contact=rng.integers(0, 2, size=(T, 4)).astype(float),
+        ee_pos=np.cumsum(rng.normal(scale=0.01, size=(T, 3)), axis=0),
+        ee_rotvec=0.5 + np.cumsum(rng.normal(scale=0.01, size=(T, 3)), axis=0),
+        fingertip_pose=tips,
+    )
+
+
+def test_shapes_and_layout() -> None:
+    state, feat = compute_features(synthetic())
+    assert state.shape == (40, STATE_DIM) and feat.shape == (40, FEATURE_DIM)
+    assert np.isfinite(feat).all() and (feat[:, FEAT_UNUSED] == 0).all()
+
+
+def test_release_sign_and_lag() -> None:
+    raw = synthetic()
+    raw.ee_pos = np.outer(np.arange(40), [0.001, -0.004, 0.0])  # +1 mm, -4 mm per sample
+    _, feat = compute_features(raw)
+    np.testing.assert_allclose(feat[6:, FEAT_EE_VEL], np.tile([-0.06, 0.24, 0.0], (34, 1)), atol=1e-12)
+    np.testing.assert_allclose(feat[3, FEAT_EE_VEL], [-0.03, 0.12, 0.0], atol=1e-12)  # padded: x[3] - x[0]
+    assert (feat[0, FEAT_EE_VEL] == 0).all()
+    assert (feat[6:, FEAT_EE_DIR] == [-1, 1, 0]).all()
+
+
+def test_dead_band() -> None:
+    raw = synthetic()
+    raw.ee_pos = np.outer(np.arange(40), [0.019, 0.021, -0.021]) / 60  # 6 samples x 10 = 60
+    _, feat = compute_features(raw)  # release velocities: -[0.019, 0.021, -0.021]
+    assert (feat[6:, FEAT_EE_DIR] == [0, -1, 1]).all()
+
+
+def test_physical_units() -> None:
+    raw = synthetic()
+    raw.ee_pos = np.outer(np.arange(40), [0.0015, 0.0005, 0.0])  # 0.03, 0.01 m/s at 20 Hz
+    raw.ee_rotvec = np.outer(np.arange(40), [0.0, 0.0, 0.005])  # 0.1 rad/s about z
+    _, feat = compute_features(raw, "physical")
+    np.testing.assert_allclose(feat[6:, FEAT_EE_VEL], np.tile([0.03, 0.01, 0], (34, 1)), atol=1e-12)
+    np.testing.assert_allclose(feat[6:, FEAT_EE_ANGVEL], np.tile([0, 0, 0.1], (34, 1)), atol=1e-12)
+    assert (feat[6:, FEAT_EE_DIR] == [1, 0, 0]).all()  # dead-band 0.02 m/s
+
+
+def test_quaternion_flip() -> None:
+    raw = synthetic()
+    raw.fingertip_pose[:] = raw.fingertip_pose[0]
+    raw.fingertip_pose[20:, 0, 3:] *= -1  # same orientation, other sign
+    _, release = compute_features(raw)
+    _, physical = compute_features(raw, "physical")
+    quat0 = slice(FEAT_FINGERTIP_VEL.start + 3, FEAT_FINGERTIP_VEL.start + 7)
+    assert release[20, quat0].max() > 1  # the release's spike: 10 * |2 q|
+    np.testing.assert_allclose(physical[:, FEAT_FINGERTIP_VEL], 0, atol=1e-12)
+
+
+def test_release_tactile_copy() -> None:
+    raw = synthetic()
+    release, _ = compute_features(raw)
+    physical, _ = compute_features(raw, "physical")
+    tactile = release[:, STATE_TACTILE_NORM]
+    assert (tactile[:, 1] == tactile[:, 0]).all()
+    assert (physical[:, STATE_TACTILE_NORM] == raw.tactile_norm).all()
+
+
+def test_logcov_matches_definition() -> None:
+    raw = synthetic()
+    _, feat = compute_features(raw)
+    cov = np.cov(raw.fingertip_pose[5, :, :3].T) + 1e-6 * np.eye(3)
+    w, v = np.linalg.eigh(cov)
+    logm = (v * np.log(w)) @ v.T
+    np.testing.assert_allclose(feat[5, FEAT_POS_LOGCOV], logm[np.triu_indices(3)], atol=1e-10)
+    assert np.isfinite(feat[:, FEAT_VEL_LOGCOV]).all()  # still hand: eps keeps the log finite
+
+
+@pytest.mark.parametrize("convention", ["release", "physical"])
+def test_online_equals_batch(convention: str) -> None:
+    raw = synthetic()
+    state, feat = compute_features(raw, convention)
+    extractor = HapticFeatureExtractor(convention)
+    for _ in range(2):  # reset() must start a fresh recording
+        extractor.reset()
+        for t in range(len(raw)):
+            s, f = extractor.step({name: getattr(raw, name)[t] for name in RawSignals.__dataclass_fields__})
+            np.testing.assert_array_equal(s, state[t])
+            np.testing.assert_array_equal(f, feat[t])
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "match"),
+    [
+        ("ee_pos", np.zeros((40, 4)), r"ee_pos: expected shape \[T,3\]"),
+        ("fingertip_pose", np.zeros((40, 4, 4)), r"fingertip_pose: expected shape \[T,4,7\]"),
+        ("hand_joints", np.full((40, 16), np.nan), "hand_joints: contains NaN"),
+        ("contact", np.full((40, 4), 0.5), "contact: expected values 0 or 1"),
+        ("tactile_norm", np.zeros((39, 4)), "different lengths"),
+    ],
+)
+def test_validation(field: str, value: np.ndarray, match: str) -> None:
+    kwargs = {name: getattr(synthetic(), name) for name in RawSignals.__dataclass_fields__}
+    kwargs[field] = value
+    with pytest.raises(ValueError, match=match):
+        RawSignals(**kwargs)
+
+
+def test_bad_convention() -> None:
+    with pytest.raises(ValueError, match="convention"):
+        compute_features(synthetic(), "si")  # type: ignore[arg-type]
+
+
+NO_DATA = f"release data not found at {DATA} (set DEXSKILLS_DATA)"
+
+
+@pytest.mark.skipif(not (DATA / "LH_dataset").is_dir(), reason=NO_DATA)
+def test_release_long_horizon_matches() -> None:
+    """Over every LH recording (samples with full history): dims 0-8 and 12-70 and the
+    state reproduce exactly; EE angular velocity only approximately (undocumented)."""
+    for path in sorted((DATA / "LH_dataset").glob("data_*.pt")):
+        d = torch.load(path, weights_only=True)
+        state = d["state_input"][:, :STATE_DIM].numpy()
+        feat = d["feature_input"][:, :FEATURE_DIM].numpy()
+        new_state, new_feat = compute_features(raw_from_release(state, feat))
+        np.testing.assert_array_equal(new_state, state)
+        exact = np.r_[0:9, 12:71]
+        np.testing.assert_allclose(new_feat[6:, exact], feat[6:, exact], rtol=0, atol=1e-12)
+        angvel_err = np.abs(new_feat[6:, FEAT_EE_ANGVEL] - feat[6:, FEAT_EE_ANGVEL])
+        assert angvel_err.max() < 0.2 and np.median(angvel_err) < 1e-3
+        start_err = np.abs(new_feat[:6, FEAT_EE_VEL] - feat[:6, FEAT_EE_VEL])
+        assert start_err.max() < 0.03  # padded start: the recordings start (nearly) at rest
+
+
+@pytest.mark.skipif(not (DATA / "dataset").is_dir(), reason=NO_DATA)
+def test_release_primitive_windows_match() -> None:
+    """A window and its target hold samples t+2 and t-4: the lag-6 velocities of the target
+    frame 0 reproduce exactly (first file, 256 windows)."""
+    d = torch.load(DATA / "dataset" / "data_0.pt", weights_only=True)
+    s_in, s_out = d["state_input"].numpy(), d["state_output"].numpy()
+    f_in, f_out = d["feature_input"].numpy(), d["feature_output"].numpy()
+    for w in range(len(s_in)):
+        state = np.stack([s_in[w, 2 * STATE_DIM:]] + [s_out[w, :STATE_DIM]] * 6)
+        feat = np.stack([f_in[w, 2 * FEATURE_DIM:]] + [f_out[w, :FEATURE_DIM]] * 6)
+        _, new = compute_features(raw_from_release(state, feat))
+        for sl in (FEAT_EE_DIR, FEAT_EE_VEL, FEAT_FINGERTIP_VEL):
+            np.testing.assert_allclose(new[6, sl], f_out[w, sl], rtol=0, atol=1e-12)
