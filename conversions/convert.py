@@ -48,7 +48,7 @@ class ConversionResult:
             f"  duplicates dropped: {rep.exact_duplicates} exact copies + {rep.state_duplicates} same-state copies "
             "(the first copy in file order is kept)",
             f"  isolated windows (chain to nothing, not made episodes): {dict(rep.isolated_windows) or 0}",
-            f"  unpaired chains: {dict(rep.unpaired_chains) or 0}",
+            f"  unpaired chains: {dict(rep.unpaired_chains) or 0}; feature breaks inside chains: {rep.feature_breaks}",
             "", "Long-horizon recordings:",
         ]
         for key, r in self.recordings.items():

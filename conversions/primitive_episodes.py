@@ -7,11 +7,13 @@ other sample. Each demonstration is two interleaved chains (even and odd samples
 paired here by how well one chain's frames sit half-way between the other's.
 
 Rules, applied in this order and reported with counts:
-1. **Duplicates by state.** Windows are keyed by their `state_input` bytes; of every
-   group sharing a key the copy that comes first in file-number/row order is kept.
-   Copies equal in every field are counted as exact duplicates, the rest as
-   state duplicates (same state, different features/action). Keying by state
-   leaves no window with two successors, so chains are unambiguous.
+1. **Duplicates by state.** Windows are keyed by their `state_input` bytes and one
+   copy per key is kept: keying by state leaves no window with two successors, so
+   chains are unambiguous. Copies equal in every field count as exact duplicates,
+   the rest as state duplicates (same state, other features). The kept copy is the
+   first in file-number/row order at a chain's start, and after that the copy whose
+   features continue the previous window's (so one demonstration's features are
+   never spliced into another's); without such a copy, the first in file order.
 2. **Chains** start at windows without a predecessor; a window with neither
    predecessor nor successor is an *isolated window*: reported, never made an episode.
 3. **Pairing** (per skill): greedy by lowest `pair_cost`, accepted below
@@ -60,49 +62,62 @@ class RebuildReport:
     unpaired_chains: Counter = field(default_factory=Counter)  # chains left without a partner
     demonstrations: Counter = field(default_factory=Counter)
     max_pair_cost: float = 0.0
+    feature_breaks: int = 0  # chained windows whose features do not continue their predecessor's
 
     def to_dict(self) -> dict:
         """JSON-ready counts (counters as plain dicts)."""
         return {k: dict(v) if isinstance(v, Counter) else v for k, v in vars(self).items()}
 
 
-def _deduplicate(samples: Samples, report: RebuildReport) -> tuple[np.ndarray, dict[bytes, int]]:
-    """Indices of the kept windows (first copy per state key) and the state-key lookup."""
-    first: dict[bytes, int] = {}
+def _deduplicate(samples: Samples, report: RebuildReport) -> dict[bytes, list[int]]:
+    """Copies of every state key, in file order; counts exact and same-state duplicates."""
+    copies: dict[bytes, list[int]] = {}
     seen_full: set[bytes] = set()
-    keep = []
+    fields = ("state_input", "state_output", "feature_input", "feature_output", "action")
     for i, row in enumerate(samples.state_input):
-        full = b"".join(
-            getattr(samples, f)[i].tobytes() for f in ("state_input", "state_output", "feature_input", "feature_output", "action")
-        ) + samples.labels[i].encode()
-        key = row.tobytes()
-        if key in first:
+        full = b"".join(getattr(samples, f)[i].tobytes() for f in fields) + samples.labels[i].encode()
+        group = copies.setdefault(row.tobytes(), [])
+        if group:
             if full in seen_full:
                 report.exact_duplicates += 1
             else:
                 report.state_duplicates += 1
-        else:
-            first[key] = i
-            keep.append(i)
+        group.append(i)
         seen_full.add(full)
-    return np.asarray(keep), first
+    return copies
 
 
-def _chains(samples: Samples, kept: np.ndarray, by_state: dict[bytes, int]) -> list[list[int]]:
+def _chains(samples: Samples, copies: dict[bytes, list[int]], report: RebuildReport) -> list[list[int]]:
+    """Chains of state keys, then one copy per key such that each window's features continue
+    its predecessor's (same-state copies can carry another demonstration's features): every
+    copy of the first key is tried as the start, the one with fewest breaks (then file order) wins."""
     successor = {}
     has_predecessor = set()
-    for i in kept:
-        j = by_state.get(samples.state_output[i].tobytes())
-        if j is not None:
-            successor[i] = j
-            has_predecessor.add(j)
+    for key, group in copies.items():
+        nxt = samples.state_output[group[0]].tobytes()
+        if nxt in copies:
+            successor[key] = nxt
+            has_predecessor.add(nxt)
+
+    def follow(start: int, keys: list[bytes]) -> tuple[list[int], int]:
+        chain, breaks = [start], 0
+        for key in keys:
+            expected = samples.feature_output[chain[-1]]
+            match = next((c for c in copies[key] if np.allclose(samples.feature_input[c], expected, rtol=0, atol=1e-9)), None)
+            breaks += match is None
+            chain.append(copies[key][0] if match is None else match)
+        return chain, breaks
+
     chains = []
-    for start in kept:
-        if start in has_predecessor:
+    for key, group in copies.items():
+        if key in has_predecessor:
             continue
-        chain = [int(start)]
-        while chain[-1] in successor:
-            chain.append(successor[chain[-1]])
+        keys, last = [], key
+        while last in successor:
+            last = successor[last]
+            keys.append(last)
+        chain, breaks = min((follow(start, keys) for start in group), key=lambda cb: cb[1])
+        report.feature_breaks += breaks
         chains.append(chain)
     return chains
 
@@ -151,8 +166,7 @@ def _hold_edges(action: np.ndarray, window: np.ndarray) -> np.ndarray:
 def rebuild_episodes(samples: Samples) -> tuple[list[PrimitiveEpisode], RebuildReport]:
     """Rebuild every demonstration; episodes ordered by skill index, then first released sample."""
     report = RebuildReport(windows=len(samples))
-    kept, by_state = _deduplicate(samples, report)
-    chains = _chains(samples, kept, by_state)
+    chains = _chains(samples, _deduplicate(samples, report), report)
     report.chains = len(chains)
     frames = [_chain_frames(samples, c) for c in chains]
 

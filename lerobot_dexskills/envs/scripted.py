@@ -19,12 +19,14 @@ from lerobot_dexskills.layout import STATE_CONTACT, STATE_EE_POS
 PALM_DOWN = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
 # Fingers pointing down (the UR5 home orientation), for touching and wiping from above.
 FINGERS_DOWN = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
-GRASP_POINT = np.array([0.085, 0.0, 0.05])  # object centre in the palm frame at grasp (m)
+GRASP_POINT = np.array([0.07, 0.0, 0.05])  # object centre in the palm frame at grasp (m)
 PREGRASP_LIFT = 0.05  # the pre-grasp flange pose is this far above the grasp pose (m)
-# Hand joint preshape (16,): fingers half open, thumb rotated under the palm.
-PRESHAPE = np.array([0.0, 0.6, 0.3, 0.2] * 3 + [1.39, 0.0, 0.8, 0.6])
+# Hand joint preshape (16,), solved by IK: fingertips 7 cm below the palm and 11 cm out
+# along it, the thumb rotated under the palm 2.5 cm behind its base: a 13.6 cm wide opening.
+PRESHAPE = np.array([-0.057, 0.629, 0.0, 0.0, 0.0, 0.629, 0.0, 0.0, 0.057, 0.629, 0.0, 0.0,
+                     1.396, -0.03, 0.157, 1.635])  # fmt: skip
 CLOSE_STEP = 0.006  # fingertip travel per step while closing (m)
-SQUEEZE_STEPS = 4  # closing steps kept after all four fingertips report contact
+SQUEEZE_STEPS = 8  # closing steps kept after all four fingertips report contact
 LIFT_STEP = 0.01  # flange rise per step while lifting (m)
 
 
@@ -54,7 +56,8 @@ class ScriptedController:
         self.squeeze = 0
 
     def _toward(self, ee_pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
-        step = goal - ee_pos
+        """Half the remaining distance, capped: the arm lags its target by about a step."""
+        step = 0.5 * (goal - ee_pos)
         norm = np.linalg.norm(step)
         return step if norm <= self.max_step else step * (self.max_step / norm)
 
@@ -84,5 +87,5 @@ class ScriptedController:
         else:  # lift, squeezing lightly to keep the grasp
             action[2] = LIFT_STEP
             for i in range(4):
-                action[6 + 3 * i + 2] = 0.001 if i == 3 else -0.001
+                action[6 + 3 * i + 2] = 0.003 if i == 3 else -0.003
         return action

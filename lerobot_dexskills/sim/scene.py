@@ -63,7 +63,7 @@ SPHERE_MASS = 0.002  # kg, included in the bottle's 220 g
 POUR_TARGET = (0.55, -0.25)  # x, y of the bowl the bottle is poured over (m)
 
 # Actuator gains: stiff arm (UR5 position control), compliant fingers (Allegro PD).
-ARM_KP, ARM_DAMPING, ARM_ARMATURE = 4000.0, 100.0, 0.1
+ARM_KP, ARM_DAMPRATIO, ARM_ARMATURE = 10000.0, 1.0, 0.1
 HAND_KP, HAND_DAMPING, HAND_ARMATURE, HAND_FORCE = 3.0, 0.1, 0.002, 0.7
 
 # A comfortable pose: flange 43 cm above the table pointing down, fingers open.
@@ -154,9 +154,9 @@ def _configure_robot(spec: mujoco.MjSpec) -> None:
     # URDF friction/damping (e.g. Allegro friction=10) are far off; set sane values.
     for name in ARM_JOINTS:
         joint = spec.joint(name)
-        joint.damping, joint.armature, joint.frictionloss = [ARM_DAMPING, 0, 0], ARM_ARMATURE, 0.0
+        joint.damping, joint.armature, joint.frictionloss = [0, 0, 0], ARM_ARMATURE, 0.0
         act = spec.add_actuator(name=name, target=name, trntype=mujoco.mjtTrn.mjTRN_JOINT)
-        act.set_to_position(kp=ARM_KP)
+        act.set_to_position(kp=ARM_KP, dampratio=ARM_DAMPRATIO)  # critically damped servo
     for name in HAND_JOINTS:
         joint = spec.joint(name)
         joint.damping, joint.armature, joint.frictionloss = [HAND_DAMPING, 0, 0], HAND_ARMATURE, 0.001

@@ -1,0 +1,454 @@
+"""Training-recipe experiments for the DexSkills haptic segmenter (paper Table III).
+
+Loads the converted LeRobot datasets (primitive demonstrations for training, long-horizon
+recordings for evaluation) with pandas, builds the paper's windows in memory by index
+arithmetic, trains `HapticSegmenter` and scores it with the package's pinned protocol:
+per-frame softmax over each recording, `smooth_offline` (look-ahead sum over 30 samples),
+labelled frames only, metrics pooled over recordings (`pooled_and_per_episode`).
+
+Windows (20 fps): input at frame t = frames [t-4, t-2, t], flattened as
+[features(t-4), features(t-2), features(t), state(t-4), state(t-2), state(t)] (the authors'
+order); the auto-regressive target is the window 0.1 s later, frames [t-2, t, t+2].
+Training uses the primitive frames with `release.sample_index >= 0` (the released windows;
+t-4 and t+2 always exist inside their episode). On a recording, frames before the start are
+clamped to frame 0.
+
+Normalisation: per-dimension z-score with mean / std over the primitive training frames
+only; std is floored at `--std-floor` so zero-variance dims (feature dims 12-14; state
+dim 12 is near-constant) map to ~0 rather than blowing up.
+
+Protocol: recipe choices may look only at the dev recordings (LH_1, LH_6, LH_9, LH_12,
+LH_18) and at held-out primitive demonstrations (`--holdout`); the test recordings
+(LH_4, LH_7, LH_10, LH_15, LH_20) are for reporting. No checkpoint selection: the model
+after the last epoch is scored.
+
+Examples:
+    python benchmarks/segmenter_recipe.py --variant dexskills --seeds 0 1 2
+    python benchmarks/segmenter_recipe.py --variant all --seeds 0       # Table III
+    python benchmarks/segmenter_recipe.py --drop-logcov 0 --seeds 0     # keep dims 71-82
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import re
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import torch
+import torch.nn.functional as F
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from lerobot_dexskills.evaluation import pooled_and_per_episode, smooth_offline  # noqa: E402
+from lerobot_dexskills.policies.dexskills.segmenter import HapticSegmenter  # noqa: E402
+from lerobot_dexskills.skills import NUM_SKILLS, SKILLS  # noqa: E402
+
+DEV = ("LH_1", "LH_6", "LH_9", "LH_12", "LH_18")
+TEST = ("LH_4", "LH_7", "LH_10", "LH_15", "LH_20")
+OFFSETS_IN = (-4, -2, 0)  # input window frames relative to t
+OFFSETS_NEXT = (-2, 0, 2)  # the window 0.1 s later
+LOGCOV = slice(71, 83)  # feature dims that cannot be recomputed for new recordings
+
+# Paper Table III: accuracy, precision, recall, f1, mean IoU.
+PAPER = {
+    "dexskills": (0.91, 0.89, 0.85, 0.87, 0.79),
+    "pretrained_ae": (0.83, 0.81, 0.76, 0.76, 0.64),
+    "recovery_ae": (0.73, 0.64, 0.66, 0.63, 0.56),
+    "encoder_ld": (0.83, 0.80, 0.76, 0.75, 0.63),
+    "raw_state": (0.35, 0.40, 0.37, 0.34, 0.23),
+    "features_only": (0.76, 0.77, 0.69, 0.69, 0.55),
+}
+VARIANTS = tuple(PAPER)
+FRAME_KEYS = ("accuracy", "precision", "recall", "f1", "mean_iou")
+
+
+# ----------------------------------------------------------------------------- data
+
+
+@dataclass
+class Frames:
+    """Per-frame arrays of one converted dataset, rows sorted by (episode, frame)."""
+
+    state: np.ndarray  # [N, 27]
+    feat: np.ndarray  # [N, 83]
+    label: np.ndarray  # [N] skill.index (-1 unlabelled)
+    episode: np.ndarray  # [N]
+    sample: np.ndarray  # [N] release.sample_index
+    keys: dict[int, str] = field(default_factory=dict)  # episode -> recording key (long-horizon)
+
+
+def load_frames(root: Path) -> Frames:
+    df = pd.read_parquet(root / "data", columns=[
+        "observation.state", "observation.haptic_features", "skill.index", "episode_index",
+        "frame_index", "release.sample_index", "task_index"])
+    df = df.sort_values(["episode_index", "frame_index"], kind="stable").reset_index(drop=True)
+    keys: dict[int, str] = {}
+    tasks_path = root / "meta" / "tasks.parquet"
+    if tasks_path.exists():
+        tasks = pd.read_parquet(tasks_path)
+        task_of = {int(i): str(t) for t, i in zip(tasks.index, tasks["task_index"])}
+        for ep, ti in df.groupby("episode_index")["task_index"].first().items():
+            m = re.match(r"(LH_\d+):", task_of.get(int(ti), ""))
+            if m:
+                keys[int(ep)] = m.group(1)
+    return Frames(
+        state=np.stack(df["observation.state"].to_numpy()).astype(np.float32),
+        feat=np.stack(df["observation.haptic_features"].to_numpy()).astype(np.float32),
+        label=df["skill.index"].to_numpy().astype(np.int64),
+        episode=df["episode_index"].to_numpy().astype(np.int64),
+        sample=df["release.sample_index"].to_numpy().astype(np.int64),
+        keys=keys,
+    )
+
+
+def window_rows(episode: np.ndarray, centre: np.ndarray, offsets: tuple[int, ...], clamp: bool) -> np.ndarray:
+    """Row indices [len(centre), len(offsets)] of frames t+o inside t's episode.
+
+    With clamp, frames before the episode's first row (or after its last) repeat the edge
+    frame; without, every such frame must exist (asserted)."""
+    starts = np.searchsorted(episode, episode, side="left")
+    ends = np.searchsorted(episode, episode, side="right") - 1
+    rows = centre[:, None] + np.asarray(offsets)[None, :]
+    lo, hi = starts[centre][:, None], ends[centre][:, None]
+    if clamp:
+        return np.clip(rows, lo, hi)
+    assert np.all((rows >= lo) & (rows <= hi)), "a window frame falls outside its episode"
+    return rows
+
+
+@dataclass
+class Channels:
+    """Which per-frame dims make up a window, and their normalisation."""
+
+    use_feat: bool
+    use_state: bool
+    drop_logcov: bool
+    feat_mean: np.ndarray | None = None
+    feat_std: np.ndarray | None = None
+    state_mean: np.ndarray | None = None
+    state_std: np.ndarray | None = None
+
+    def feat_dims(self) -> np.ndarray:
+        dims = np.arange(83)
+        return dims[(dims < LOGCOV.start) | (dims >= LOGCOV.stop)] if self.drop_logcov else dims
+
+    def fit(self, fr: Frames, rows: np.ndarray, floor: float) -> Channels:
+        f, s = fr.feat[rows][:, self.feat_dims()], fr.state[rows]
+        self.feat_mean, self.feat_std = f.mean(0), np.maximum(f.std(0), floor)
+        self.state_mean, self.state_std = s.mean(0), np.maximum(s.std(0), floor)
+        return self
+
+    def windows(self, fr: Frames, rows: np.ndarray) -> np.ndarray:
+        """[len(rows), width] normalised flattened windows for row indices [n, 3]."""
+        parts = []
+        if self.use_feat:
+            f = (fr.feat[:, self.feat_dims()] - self.feat_mean) / self.feat_std
+            parts += [f[rows[:, j]] for j in range(rows.shape[1])]
+        if self.use_state:
+            s = (fr.state - self.state_mean) / self.state_std
+            parts += [s[rows[:, j]] for j in range(rows.shape[1])]
+        return np.concatenate(parts, axis=1).astype(np.float32)
+
+    def frame_width(self) -> int:
+        return self.use_feat * len(self.feat_dims()) + self.use_state * 27
+
+
+# ----------------------------------------------------------------------------- recipe
+
+
+@dataclass
+class Recipe:
+    epochs: int = 15
+    batch_size: int = 1024
+    lr: float = 2e-3
+    weight_decay: float = 1e-4
+    schedule: str = "cosine"  # "cosine" | "constant"
+    warmup_epochs: float = 1.0
+    dropout: float = 0.1
+    activation: str = "relu"
+    norm: str | None = None
+    label_smoothing: float = 0.1
+    class_weighting: bool = False  # inverse-frequency CE weights
+    mse_weight: float = 1.0
+    input_noise: float = 0.1  # iid Gaussian on normalised inputs
+    offset_noise: float = 0.3  # Gaussian offset per sample and dim, shared by the window's frames
+    scale_noise: float = 0.0  # per sample and dim multiplicative jitter (1 + N(0, s)), shared by frames
+    std_floor: float = 1e-3
+    drop_logcov: bool = True
+    grad_clip: float = 1.0
+
+
+def set_threads() -> None:
+    torch.set_num_threads(2)
+    torch.set_num_interop_threads(1)
+
+
+def lr_at(step: int, total: int, warmup: int, base: float, schedule: str) -> float:
+    if step < warmup:
+        return base * (step + 1) / warmup
+    if schedule == "constant":
+        return base
+    return 0.5 * base * (1 + math.cos(math.pi * (step - warmup) / max(1, total - warmup)))
+
+
+def augment(x: torch.Tensor, y: torch.Tensor | None, frame_w: int, r: Recipe, g: torch.Generator):
+    """Session-shift augmentation: a per-sample offset / scale shared by the window's 3 frames
+    (applied identically to the target window), plus iid noise on the input only."""
+    b = x.shape[0]
+    if r.offset_noise > 0 or r.scale_noise > 0:
+        off = torch.randn(b, 1, frame_w, generator=g) * r.offset_noise
+        sc = 1 + torch.randn(b, 1, frame_w, generator=g) * r.scale_noise if r.scale_noise > 0 else None
+        xs = x.view(b, 3, frame_w)  # frame-major layout (see to_frame_major)
+        xs = xs * sc + off if sc is not None else xs + off
+        x = xs.reshape(b, -1)
+        if y is not None and y.shape[1] == x.shape[1]:
+            ys = y.view(b, 3, frame_w)
+            ys = ys * sc + off if sc is not None else ys + off
+            y = ys.reshape(b, -1)
+    if r.input_noise > 0:
+        x = x + torch.randn(x.shape, generator=g) * r.input_noise
+    return x, y
+
+
+def to_frame_major(w: np.ndarray, ch: Channels) -> np.ndarray:
+    """[features x3, state x3] -> [frame0 (feat, state), frame1, frame2] so frames are contiguous."""
+    parts, off = [], 0
+    groups = []
+    if ch.use_feat:
+        nf = len(ch.feat_dims())
+        groups.append([w[:, off + j * nf: off + (j + 1) * nf] for j in range(3)])
+        off += 3 * nf
+    if ch.use_state:
+        groups.append([w[:, off + j * 27: off + (j + 1) * 27] for j in range(3)])
+        off += 3 * 27
+    for j in range(3):
+        parts += [g[j] for g in groups]
+    return np.concatenate(parts, axis=1)
+
+
+VARIANT_SPEC = {
+    # variant: (use_feat, use_state, target, use_decoder, training)
+    "dexskills": (True, True, "next", True, "joint"),
+    "pretrained_ae": (True, True, "next", True, "two_stage"),
+    "recovery_ae": (True, True, "same", True, "joint"),
+    "encoder_ld": (True, True, None, False, "joint"),
+    "raw_state": (False, True, "next", True, "joint"),
+    "features_only": (True, False, "next", True, "joint"),
+}
+
+
+@dataclass
+class Data:
+    x: np.ndarray
+    y_next: np.ndarray
+    label: np.ndarray
+    demo: np.ndarray
+    lh: dict[str, tuple[np.ndarray, np.ndarray]]  # key -> (windows, labels)
+    frame_w: int
+
+
+def build_data(prim: Frames, lh: Frames, ch: Channels, recipe: Recipe, train_mask: np.ndarray) -> Data:
+    centre = np.flatnonzero(prim.sample >= 0)
+    rows_in = window_rows(prim.episode, centre, OFFSETS_IN, clamp=False)
+    rows_next = window_rows(prim.episode, centre, OFFSETS_NEXT, clamp=False)
+    fit_rows = np.unique(rows_in[train_mask[centre]].ravel())  # frames seen by the training windows
+    ch.fit(prim, fit_rows, recipe.std_floor)
+    x = to_frame_major(ch.windows(prim, rows_in), ch)
+    y = to_frame_major(ch.windows(prim, rows_next), ch)
+    out = {}
+    for ep, key in lh.keys.items():
+        c = np.flatnonzero(lh.episode == ep)
+        out[key] = (to_frame_major(ch.windows(lh, window_rows(lh.episode, c, OFFSETS_IN, clamp=True)), ch), lh.label[c])
+    return Data(x, y, prim.label[centre], prim.episode[centre], out, ch.frame_width())
+
+
+def train(model: HapticSegmenter, data: Data, idx: np.ndarray, r: Recipe, variant: str, seed: int,
+          log_every: int = 0) -> float:
+    _, _, target, use_decoder, mode = VARIANT_SPEC[variant]
+    g = torch.Generator().manual_seed(seed + 1000)
+    X = torch.from_numpy(data.x[idx])
+    Y = torch.from_numpy((data.y_next if target == "next" else data.x)[idx]) if use_decoder else None
+    L = torch.from_numpy(data.label[idx])
+    weight = None
+    if r.class_weighting:
+        counts = np.bincount(data.label[idx], minlength=NUM_SKILLS).astype(np.float64)
+        w = np.where(counts > 0, counts.sum() / np.maximum(counts, 1) / (counts > 0).sum(), 0.0)
+        weight = torch.tensor(w, dtype=torch.float32)
+    n = len(idx)
+    steps_per_epoch = math.ceil(n / r.batch_size)
+
+    def run_stage(params, epochs: int, use_mse: bool, use_ce: bool, frozen_encoder: bool) -> None:
+        opt = torch.optim.AdamW(params, lr=r.lr, weight_decay=r.weight_decay)
+        total, warm = epochs * steps_per_epoch, int(r.warmup_epochs * steps_per_epoch)
+        step = 0
+        for ep in range(epochs):
+            model.train()
+            if frozen_encoder:
+                model.encoder.eval(); model.residual.eval()
+            perm = torch.randperm(n, generator=g)
+            tot = 0.0
+            for b in range(steps_per_epoch):
+                bi = perm[b * r.batch_size:(b + 1) * r.batch_size]
+                xb, yb = augment(X[bi], Y[bi] if Y is not None else None, data.frame_w, r, g)
+                for pg in opt.param_groups:
+                    pg["lr"] = lr_at(step, total, warm, r.lr, r.schedule)
+                if frozen_encoder:
+                    with torch.no_grad():
+                        lat = model.encode(xb)
+                    logits = model.label_head(model.label_trunk(lat))
+                    loss = F.cross_entropy(logits, L[bi], weight=weight, label_smoothing=r.label_smoothing)
+                else:
+                    out = model(xb)
+                    loss = torch.zeros(())
+                    if use_ce:
+                        loss = loss + F.cross_entropy(out.logits, L[bi], weight=weight, label_smoothing=r.label_smoothing)
+                    if use_mse and out.reconstruction is not None:
+                        loss = loss + r.mse_weight * F.mse_loss(out.reconstruction, yb)
+                opt.zero_grad(set_to_none=True)
+                loss.backward()
+                if r.grad_clip > 0:
+                    torch.nn.utils.clip_grad_norm_(params, r.grad_clip)
+                opt.step()
+                step += 1
+                tot += loss.item()
+            if log_every and (ep + 1) % log_every == 0:
+                print(f"    epoch {ep + 1}/{epochs} loss {tot / steps_per_epoch:.4f}", flush=True)
+
+    t0 = time.perf_counter()
+    if mode == "two_stage":
+        ae = list(model.autoencoder_parameters())
+        run_stage(ae, r.epochs, use_mse=True, use_ce=False, frozen_encoder=False)
+        for p in ae:
+            p.requires_grad_(False)
+        run_stage(list(model.label_decoder_parameters()), r.epochs, use_mse=False, use_ce=True, frozen_encoder=True)
+    else:
+        run_stage(list(model.parameters()), r.epochs, use_mse=use_decoder, use_ce=True, frozen_encoder=False)
+    return time.perf_counter() - t0
+
+
+@torch.no_grad()
+def predict_probs(model: HapticSegmenter, x: np.ndarray) -> np.ndarray:
+    model.eval()
+    out = []
+    for i in range(0, len(x), 4096):
+        out.append(torch.softmax(model(torch.from_numpy(x[i:i + 4096])).logits, dim=1))
+    return torch.cat(out).numpy()
+
+
+def evaluate(model: HapticSegmenter, data: Data, window: int = 30) -> dict[str, dict]:
+    preds = {}
+    for key, (x, y) in data.lh.items():
+        labels, _ = smooth_offline(predict_probs(model, x), window)
+        preds[key] = (y, labels)
+    res = {}
+    for name, keys in (("test", TEST), ("dev", DEV), ("all", DEV + TEST)):
+        sel = {k: preds[k] for k in keys if k in preds}
+        res[name] = pooled_and_per_episode(sel)["pooled"]
+    return res
+
+
+def holdout_mask(prim: Frames, frac: float, seed: int) -> np.ndarray:
+    """Training mask over primitive frames: hold out `frac` of each skill's demonstrations."""
+    mask = np.ones(len(prim.label), dtype=bool)
+    if frac <= 0:
+        return mask
+    rng = np.random.default_rng(seed)
+    eps = pd.DataFrame({"ep": prim.episode, "y": prim.label}).groupby("ep")["y"].first()
+    for _, grp in eps.groupby(eps):
+        demos = grp.index.to_numpy()
+        k = max(1, int(round(frac * len(demos))))
+        held = rng.choice(demos, size=k, replace=False)
+        mask[np.isin(prim.episode, held)] = False
+    return mask
+
+
+def run_one(prim: Frames, lh: Frames, variant: str, r: Recipe, seed: int, holdout: float, log_every: int) -> dict:
+    use_feat, use_state, target, use_decoder, _ = VARIANT_SPEC[variant]
+    torch.manual_seed(seed)
+    np.random.seed(seed)
+    mask = holdout_mask(prim, holdout, seed=12345)  # same split for every seed
+    ch = Channels(use_feat, use_state, r.drop_logcov)
+    data = build_data(prim, lh, ch, r, mask)
+    centre_mask = mask[np.flatnonzero(prim.sample >= 0)]
+    idx = np.flatnonzero(centre_mask)
+    d_in = data.x.shape[1]
+    model = HapticSegmenter(d_in, d_in, NUM_SKILLS, dropout=r.dropout, activation=r.activation, norm=r.norm,
+                            use_decoder=use_decoder)
+    wall = train(model, data, idx, r, variant, seed, log_every)
+    res = evaluate(model, data)
+    res["wall_s"] = wall
+    if holdout > 0:
+        held = np.flatnonzero(~centre_mask)
+        p = predict_probs(model, data.x[held]).argmax(1)
+        res["heldout_prim_acc"] = float(np.mean(p == data.label[held]))
+    return res
+
+
+def fmt(vals: list[float]) -> str:
+    return f"{np.mean(vals):.3f}±{np.std(vals):.3f}" if len(vals) > 1 else f"{vals[0]:.3f}"
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data-root", type=Path, default=Path("/tmp/out2"))
+    ap.add_argument("--variant", default="dexskills", help=f"one of {VARIANTS}, a comma list, or 'all'")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--holdout", type=float, default=0.0, help="fraction of primitive demos held out per skill")
+    ap.add_argument("--log-every", type=int, default=0)
+    ap.add_argument("--json", type=Path, default=None, help="append one JSON line per run here")
+    ap.add_argument("--tag", default="")
+    defaults = Recipe()
+    for name, val in vars(defaults).items():
+        kind = type(val) if val is not None else str
+        if kind is bool:
+            ap.add_argument(f"--{name.replace('_', '-')}", type=int, default=int(val))
+        else:
+            ap.add_argument(f"--{name.replace('_', '-')}", type=kind, default=val)
+    args = ap.parse_args(argv)
+    set_threads()
+    fields = {k: getattr(args, k) for k in vars(defaults)}
+    for k, v in vars(defaults).items():
+        if isinstance(v, bool):
+            fields[k] = bool(fields[k])
+    if fields["norm"] in ("none", "None", ""):
+        fields["norm"] = None
+    recipe = Recipe(**fields)
+    variants = VARIANTS if args.variant == "all" else tuple(args.variant.split(","))
+    prim = load_frames(args.data_root / "primitives")
+    lh = load_frames(args.data_root / "long_horizon")
+    print(f"recipe: {recipe}", flush=True)
+    rows = []
+    for variant in variants:
+        runs = []
+        for seed in args.seeds:
+            res = run_one(prim, lh, variant, recipe, seed, args.holdout, args.log_every)
+            runs.append(res)
+            line = " ".join(f"{s}:acc={res[s]['accuracy']:.3f},iou={res[s]['mean_iou']:.3f}" for s in ("dev", "test", "all"))
+            extra = f" heldout_prim_acc={res['heldout_prim_acc']:.3f}" if "heldout_prim_acc" in res else ""
+            print(f"[{args.tag}] {variant} seed={seed} {line}{extra} wall={res['wall_s']:.0f}s", flush=True)
+            if args.json:
+                with args.json.open("a") as fh:
+                    fh.write(json.dumps({"tag": args.tag, "variant": variant, "seed": seed,
+                                         "recipe": vars(recipe), **res}) + "\n")
+        rows.append((variant, runs))
+    print("\nmean ± std over seeds", args.seeds, "(dev = LH_1,6,9,12,18; test = LH_4,7,10,15,20; all includes dev)")
+    for split in ("dev", "test", "all"):
+        print(f"\n{split:5s} | {'variant':14s} | " + " | ".join(f"{k:11s}" for k in FRAME_KEYS) + " | edit        | wall s")
+        for variant, runs in rows:
+            cells = [fmt([r[split][k] for r in runs]) for k in FRAME_KEYS]
+            print(f"{split:5s} | {variant:14s} | " + " | ".join(f"{c:11s}" for c in cells)
+                  + f" | {fmt([r[split]['edit'] for r in runs]):11s} | {np.mean([r['wall_s'] for r in runs]):.0f}")
+    if len(rows) > 1 or rows[0][0] != "dexskills" or True:
+        print("\npaper Table III (20 recordings):")
+        for variant, _ in rows:
+            print(f"paper | {variant:14s} | " + " | ".join(f"{v:<11.2f}" for v in PAPER[variant]))
+
+
+if __name__ == "__main__":
+    main()

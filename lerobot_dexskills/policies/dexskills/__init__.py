@@ -1,0 +1,1 @@
+"""The DexSkills segmentation policy: the haptic segmenter network and its LeRobot wrapper."""

@@ -1,0 +1,119 @@
+"""The `ur5_allegro` robot on its MuJoCo backend: features, safety, lifecycle errors."""
+
+import logging
+
+import numpy as np
+import pytest
+from lerobot.robots import make_robot_from_config
+from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
+
+from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS, OBSERVATION_KEYS, UR5Allegro, UR5AllegroConfig
+from lerobot_dexskills.robots.ur5_allegro.tactile import TACTILE_FLOOR, TactileFilter
+
+
+@pytest.fixture
+def robot(tmp_path):
+    r = UR5Allegro(UR5AllegroConfig(id="test", calibration_dir=tmp_path))
+    r.connect()
+    yield r
+    if r.is_connected:
+        r.disconnect()
+
+
+def test_registered_and_features(tmp_path):
+    r = make_robot_from_config(UR5AllegroConfig(id="t", calibration_dir=tmp_path))
+    assert r.name == "ur5_allegro"
+    assert len(r.action_features) == 18 and list(r.action_features) == ACTION_KEYS
+    assert set(r.observation_features) == set(OBSERVATION_KEYS) and len(OBSERVATION_KEYS) == 12 + 16 + 28 + 12 + 4 + 4
+
+
+def test_sim_fallback_says_so(tmp_path, caplog):
+    r = UR5Allegro(UR5AllegroConfig(id="t", calibration_dir=tmp_path))
+    with caplog.at_level(logging.INFO):
+        r.connect()
+    assert "using the MuJoCo simulator" in caplog.text
+    r.disconnect()
+
+
+def test_lifecycle_errors(tmp_path):
+    r = UR5Allegro(UR5AllegroConfig(id="t", calibration_dir=tmp_path))
+    with pytest.raises(DeviceNotConnectedError, match="connect"):
+        r.get_observation()
+    with pytest.raises(DeviceNotConnectedError):
+        r.send_action(dict.fromkeys(ACTION_KEYS, 0.0))
+    r.connect()
+    with pytest.raises(DeviceAlreadyConnectedError):
+        r.connect()
+    r.disconnect()
+
+
+def test_config_validation():
+    with pytest.raises(ValueError, match="backend"):
+        UR5AllegroConfig(backend="gazebo")
+    with pytest.raises(ValueError, match="ur5_host"):
+        UR5AllegroConfig(backend="hardware")
+    with pytest.raises(ValueError, match="max_ee_step_m"):
+        UR5AllegroConfig(max_ee_step_m=float("nan"))
+    with pytest.raises(ValueError, match="workspace_min"):
+        UR5AllegroConfig(workspace_min=(1.0, 0.0, 0.0), workspace_max=(0.5, 1.0, 1.0))
+    with pytest.raises(NotImplementedError, match="hardware backend"):
+        UR5Allegro(UR5AllegroConfig(ur5_host="192.168.1.10"))
+
+
+def test_action_moves_the_flange(robot):
+    z0 = robot.get_observation()["ee.pos.z"]
+    action = dict.fromkeys(ACTION_KEYS, 0.0)
+    action["ee.delta.z"] = 0.01
+    for _ in range(10):
+        sent = robot.send_action(action)
+    for _ in range(5):
+        robot.send_action(dict.fromkeys(ACTION_KEYS, 0.0))
+    assert sent["ee.delta.z"] == pytest.approx(0.01)
+    assert robot.get_observation()["ee.pos.z"] - z0 == pytest.approx(0.1, abs=0.005)
+
+
+def test_nan_action_is_refused_and_held(robot, caplog):
+    before = robot.get_observation()
+    action = dict.fromkeys(ACTION_KEYS, 0.0)
+    action["ee.delta.x"] = float("nan")
+    with caplog.at_level(logging.WARNING):
+        sent = robot.send_action(action)
+    assert "non-finite" in caplog.text
+    assert all(v == 0.0 for v in sent.values())
+    after = robot.get_observation()
+    assert after["ee.pos.x"] == pytest.approx(before["ee.pos.x"], abs=1e-3)
+
+
+def test_oversized_action_is_capped_and_workspace_clipped(robot, caplog):
+    action = dict.fromkeys(ACTION_KEYS, 0.0)
+    action["ee.delta.x"], action["finger0.delta.z"] = 5.0, -1.0
+    with caplog.at_level(logging.WARNING):
+        sent = robot.send_action(action)
+    assert sent["ee.delta.x"] == pytest.approx(robot.config.max_ee_step_m)
+    assert sent["finger0.delta.z"] == pytest.approx(-robot.config.max_fingertip_step_m)
+    assert "capped" in caplog.text
+    action["ee.delta.x"] = 0.0
+    action["ee.delta.z"] = -0.02
+    for _ in range(40):
+        robot.send_action(action)
+    assert robot.get_observation()["ee.pos.z"] >= robot.config.workspace_min[2] - 0.005
+    with pytest.raises(KeyError, match="lacks"):
+        robot.send_action({"ee.delta.x": 0.0})
+
+
+def test_tactile_filter_scale_and_threshold():
+    f = TactileFilter(fps=20, cutoff_hz=5.0, saturation_n=5.0, contact_threshold_n=0.2)
+    norm, contact = f.update(np.zeros((4, 3)))
+    assert np.all(norm == TACTILE_FLOOR) and not contact.any()
+    forces = np.zeros((4, 3))
+    forces[0] = (0, 0, 100.0)  # saturates
+    forces[1] = (0, 0, 0.1)  # below the contact threshold
+    for _ in range(30):
+        norm, contact = f.update(forces)
+    assert norm[0] == pytest.approx(1.0) and contact.tolist() == [1, 0, 0, 0]
+    assert TACTILE_FLOOR < norm[1] < 0.05
+    f.reset()
+    forces[0] = (0, 0, 3.0)
+    steady = TACTILE_FLOOR + (1 - TACTILE_FLOOR) * 3.0 / 5.0
+    norm, _ = f.update(forces)
+    assert TACTILE_FLOOR < norm[0] < steady - 0.05  # the low-pass filter lags a step input

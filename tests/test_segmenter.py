@@ -1,0 +1,137 @@
+"""HapticSegmenter: shapes per variant, parameter groups, a tiny overfit, zero-variance inputs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+import torch.nn.functional as F
+
+from lerobot_dexskills.policies.dexskills.segmenter import MLP, HapticSegmenter, ResidualBlock, SegmenterOutput
+
+SMALL = {"encoder_dims": (32, 16), "latent_dim": 16, "label_decoder_dims": (12, 8)}
+
+
+@pytest.mark.parametrize(
+    ("input_dim", "target_dim", "use_decoder"),
+    [
+        (330, 330, True),  # DexSkills: features + state, next window
+        (330, 330, True),  # feature-recovery AE (same window): same dims
+        (330, 0, False),  # feature encoder + LD
+        (81, 81, True),  # raw haptic data (state only)
+        (249, 249, True),  # calculated features only
+        (294, 294, True),  # features without the 12 log-cov dims
+    ],
+)
+def test_shapes_for_each_variant(input_dim, target_dim, use_decoder):
+    model = HapticSegmenter(input_dim, target_dim, 20, use_decoder=use_decoder)
+    out = model(torch.randn(5, input_dim))
+    assert isinstance(out, SegmenterOutput)
+    assert out.latent.shape == (5, 512)
+    assert out.logits.shape == (5, 20)
+    assert out.label_features.shape == (5, 128)
+    if use_decoder:
+        assert out.reconstruction.shape == (5, target_dim)
+    else:
+        assert out.reconstruction is None and model.decoder is None
+
+
+def test_default_architecture_matches_the_authors():
+    model = HapticSegmenter(330, 330, 20)
+    enc = [m.out_features for m in model.encoder if isinstance(m, torch.nn.Linear)]
+    dec = [m.out_features for m in model.decoder if isinstance(m, torch.nn.Linear)]
+    lab = [m.out_features for m in model.label_trunk if isinstance(m, torch.nn.Linear)] + [model.label_head.out_features]
+    assert enc == [1024, 512, 512, 512, 512, 512]
+    assert dec == [512, 512, 512, 512, 1024, 330]
+    assert lab == [256, 128, 20]
+    assert len(model.residual) == 2 and all(isinstance(b, ResidualBlock) for b in model.residual)
+
+
+@pytest.mark.parametrize("use_decoder", [True, False])
+def test_parameter_groups_are_disjoint_and_cover_the_model(use_decoder):
+    model = HapticSegmenter(20, 20, 4, use_decoder=use_decoder, norm="layer", **SMALL)
+    ae = {id(p) for p in model.autoencoder_parameters()}
+    ld = {id(p) for p in model.label_decoder_parameters()}
+    every = {id(p) for p in model.parameters()}
+    assert ae and ld
+    assert not ae & ld
+    assert ae | ld == every
+    residual = {id(p) for p in model.residual.parameters()}
+    assert residual and residual <= ae  # the residual blocks are trained with the AE
+
+
+def test_invalid_arguments_are_rejected():
+    with pytest.raises(ValueError, match="activation"):
+        HapticSegmenter(10, 10, 3, activation="nope", **SMALL)
+    with pytest.raises(ValueError, match="norm"):
+        HapticSegmenter(10, 10, 3, norm="group", **SMALL)
+    with pytest.raises(ValueError, match="target_dim"):
+        HapticSegmenter(10, 0, 3, use_decoder=True, **SMALL)
+    with pytest.raises(ValueError, match=r"\[B, 10\]"):
+        HapticSegmenter(10, 10, 3, **SMALL)(torch.randn(2, 11))
+    with pytest.raises(ValueError, match="dropout"):
+        MLP(4, [4], dropout=1.0)
+
+
+@pytest.mark.parametrize("norm", [None, "layer", "batch"])
+def test_tiny_overfit_loss_decreases(norm):
+    torch.manual_seed(0)
+    x = torch.randn(32, 12)
+    y_next = torch.roll(x, 1, dims=1)
+    labels = torch.randint(0, 3, (32,))
+    model = HapticSegmenter(12, 12, 3, norm=norm, **SMALL)
+    opt = torch.optim.Adam(model.parameters(), lr=3e-3)
+
+    def loss_fn() -> torch.Tensor:
+        out = model(x)
+        return F.mse_loss(out.reconstruction, y_next) + F.cross_entropy(out.logits, labels)
+
+    model.train()
+    first = loss_fn().item()
+    for _ in range(150):
+        opt.zero_grad()
+        loss = loss_fn()
+        loss.backward()
+        opt.step()
+    model.eval()
+    with torch.no_grad():
+        last = loss_fn().item()
+        acc = (model(x).logits.argmax(1) == labels).float().mean().item()
+    assert last < 0.5 * first
+    assert acc == 1.0
+
+
+def test_two_stage_training_touches_only_its_group():
+    torch.manual_seed(0)
+    model = HapticSegmenter(8, 8, 3, **SMALL)
+    x, labels = torch.randn(16, 8), torch.randint(0, 3, (16,))
+    ld_before = [p.detach().clone() for p in model.label_decoder_parameters()]
+    opt = torch.optim.SGD(model.autoencoder_parameters(), lr=0.1)
+    F.mse_loss(model(x).reconstruction, x).backward()
+    opt.step()
+    assert all(torch.equal(a, b) for a, b in zip(ld_before, model.label_decoder_parameters()))
+    ae_before = [p.detach().clone() for p in model.autoencoder_parameters()]
+    model.zero_grad()
+    opt = torch.optim.SGD(model.label_decoder_parameters(), lr=0.1)
+    F.cross_entropy(model(x).logits, labels).backward()
+    opt.step()
+    assert all(torch.equal(a, b) for a, b in zip(ae_before, model.autoencoder_parameters()))
+
+
+def test_no_nan_with_zero_variance_dims_after_normalisation():
+    """z-scoring with an epsilon floor on std (as the benchmark does) keeps constant dims finite."""
+    rng = np.random.default_rng(0)
+    train = rng.normal(size=(64, 10)).astype(np.float32)
+    train[:, [2, 7]] = 1.49  # constant in the training data (like state dim 12)
+    test = rng.normal(size=(8, 10)).astype(np.float32)
+    test[:, 2] = 1.52  # a new session shifts the "constant" dim a little
+    mean, std = train.mean(0), np.maximum(train.std(0), 1e-3)
+    z_train, z_test = (train - mean) / std, (test - mean) / std
+    assert np.all(z_train[:, [2, 7]] == 0)
+    model = HapticSegmenter(10, 10, 4, **SMALL)
+    out = model(torch.from_numpy(z_test))
+    loss = F.mse_loss(model(torch.from_numpy(z_train)).reconstruction, torch.from_numpy(z_train))
+    loss.backward()
+    for t in (out.latent, out.logits, out.reconstruction, out.label_features):
+        assert torch.isfinite(t).all()
+    assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)
