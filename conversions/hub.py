@@ -31,7 +31,7 @@ def _explain(exc: BaseException) -> str:
 
 def push_dataset(root: Path, repo_id: str, *, private: bool | None = None) -> str:
     """Upload the dataset at `root` as `repo_id` (card regenerated from its conversion report)."""
-    dataset = LeRobotDataset(repo_id, root=root)
+    dataset = LeRobotDataset(repo_id, root=root, video_backend="pyav")
     try:
         dataset.push_to_hub(private=private, tags=["dexskills"], **dataset_card_kwargs(Path(root)))
     except _HUB_ERRORS as exc:
@@ -42,6 +42,6 @@ def push_dataset(root: Path, repo_id: str, *, private: bool | None = None) -> st
 def pull_dataset(repo_id: str, root: Path) -> LeRobotDataset:
     """Download `repo_id` from the Hub into `root` and open it."""
     try:
-        return LeRobotDataset(repo_id, root=root)
+        return LeRobotDataset(repo_id, root=root, video_backend="pyav")
     except _HUB_ERRORS as exc:
         raise HubError(f"could not pull {repo_id} from the Hub into {root}: {_explain(exc)}") from None

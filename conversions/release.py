@@ -101,6 +101,8 @@ def load_samples(path: Path, *, check_labels: bool = True) -> Samples:
         raise ReleaseError(path, None, f"{reason}; expected a dict of tensors saved with torch.save") from None
     except (EOFError, RuntimeError, zipfile.BadZipFile, OSError) as exc:
         raise ReleaseError(path, None, f"unreadable or truncated torch file ({type(exc).__name__}: {exc})") from None
+    except Exception as exc:  # the weights-only unpickler fails in many ways on non-torch bytes
+        raise ReleaseError(path, None, f"not a valid torch file ({type(exc).__name__}); expected a dict of tensors saved with torch.save") from None
     if not isinstance(raw, dict):
         raise ReleaseError(path, None, f"expected a dict with keys {[*_WIDTHS, 'label']}, got {type(raw).__name__}")
     missing = [k for k in (*_WIDTHS, "label") if k not in raw]

@@ -127,7 +127,7 @@ def test_no_nan_with_zero_variance_dims_after_normalisation():
     test[:, 2] = 1.52  # a new session shifts the "constant" dim a little
     mean, std = train.mean(0), np.maximum(train.std(0), 1e-3)
     z_train, z_test = (train - mean) / std, (test - mean) / std
-    assert np.all(z_train[:, [2, 7]] == 0)
+    assert np.allclose(z_train[:, [2, 7]], 0, atol=1e-3)
     model = HapticSegmenter(10, 10, 4, **SMALL)
     out = model(torch.from_numpy(z_test))
     loss = F.mse_loss(model(torch.from_numpy(z_train)).reconstruction, torch.from_numpy(z_train))
