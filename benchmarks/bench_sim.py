@@ -2,7 +2,9 @@
 (full scene, one core, rendering off), the IK solve time, and the step time with rendering.
 
 Run: `OMP_NUM_THREADS=1 MUJOCO_GL=egl python benchmarks/bench_sim.py`. Targets (printed,
-never asserted): >= 20x real time without rendering.
+never asserted): >= 20x real time without rendering. Times are this process's CPU time
+(`time.process_time`), best of `REPEATS` runs, so other load on a shared machine inflates
+them less than wall-clock time would.
 """
 
 from __future__ import annotations
@@ -16,19 +18,24 @@ from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
 from lerobot_dexskills.envs.scripted import ScriptedController
 
 STEPS = 200
+REPEATS = 3
 
 
 def _episode_rate(env: DexSkillsSimEnv, render: bool) -> float:
-    """Seconds per env step over scripted grasp-and-lift episodes (contacts included)."""
+    """CPU seconds per env step over scripted grasp-and-lift episodes (contacts included)."""
+    return min(_episodes(env, render) for _ in range(REPEATS))
+
+
+def _episodes(env: DexSkillsSimEnv, render: bool) -> float:
     obs, _ = env.reset(seed=0)
     controller, total, steps = ScriptedController(), 0.0, 0
     while steps < STEPS:
         action = controller.act(obs["agent_pos"], obs["environment_state"][:3])
-        start = time.perf_counter()
+        start = time.process_time()
         obs, _, terminated, _, _ = env.step(action)
         if render:
             env.render()
-        total += time.perf_counter() - start
+        total += time.process_time() - start
         steps += 1
         if terminated:
             obs, _ = env.reset(seed=steps)
@@ -41,10 +48,10 @@ def _ik_time(env: DexSkillsSimEnv, n: int = 300) -> float:
     q = env.sim.read().q
     s = k.state(q)
     rng = np.random.default_rng(0)
-    start = time.perf_counter()
+    start = time.process_time()
     for _ in range(n):
         k.solve(q, s.ee_pos + rng.uniform(-0.02, 0.02, 3), s.ee_rot, s.tips_in_palm + rng.uniform(-0.01, 0.01, (4, 3)))
-    return (time.perf_counter() - start) / n
+    return (time.process_time() - start) / n
 
 
 def main() -> None:

@@ -4,8 +4,8 @@ Importing this package registers with LeRobot everything the plugin provides, so
 LeRobot's CLIs find it without flags (see `lerobot_policy_dexskills`).
 """
 
+from lerobot_dexskills import envs, policies, robots  # noqa: F401  registers dexskills_sim, dexskills, ur5_allegro
 from lerobot_dexskills.skills import NUM_SKILLS, SKILLS, TASKS, Skill, skill
-from lerobot_dexskills import robots, envs  # noqa: E402,F401  registers ur5_allegro, dexskills_sim
 
 __all__ = ["NUM_SKILLS", "SKILLS", "TASKS", "Skill", "skill"]
 __version__ = "0.1.0"

@@ -38,6 +38,25 @@ def _pull(args: argparse.Namespace) -> int:
     return 0
 
 
+def _segment(args: argparse.Namespace) -> int:
+    from lerobot_dexskills.segmentation import segment_dataset, write_segmentation
+
+    preds = segment_dataset(args.policy, args.dataset, args.episodes.split(",") if args.episodes else None)
+    path = write_segmentation(preds, args.output, fps=args.fps)
+    print(f"segmented {len(preds)} episode(s), {sum(len(p.skill_true) for p in preds)} frames -> {path}")
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    from lerobot_dexskills.segmentation import evaluate, segment_dataset
+
+    metrics = evaluate(segment_dataset(args.policy, args.dataset, args.episodes.split(",") if args.episodes else None), args.output)
+    pooled = metrics["pooled"]
+    print("pooled: " + ", ".join(f"{k} {v:.3f}" for k, v in pooled.items()))
+    print(f"-> {Path(args.output) / 'metrics.json'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dexskills", description="DexSkills for LeRobot: datasets, training helpers, segmentation.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -63,6 +82,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--root", required=True, help="local folder to download into")
     p.set_defaults(func=_pull)
 
+    for name, func, text in (
+        ("segment", _segment, "segment recordings: predictions.parquet, timelines, confusion matrix, t-SNE"),
+        ("evaluate", _evaluate, "score segmentation against ground truth: metrics.json (the authors' protocol)"),
+    ):
+        p = sub.add_parser(name, help=text, description=text)
+        p.add_argument("--policy", required=True, help="a saved dexskills policy, e.g. OUT/checkpoints/last/pretrained_model")
+        p.add_argument("--dataset", required=True, help="a LeRobot dataset folder, e.g. CONVERTED/long_horizon")
+        p.add_argument("--episodes", help="comma-separated episode keys (LH_5,LH_7); default: all")
+        p.add_argument("--output", required=True, help="output folder")
+        if name == "segment":
+            p.add_argument("--fps", type=int, default=20, help="frame rate for the timeline's time axis")
+        p.set_defaults(func=func)
     return parser
 
 

@@ -65,6 +65,7 @@ LAG = 6  # samples between the two poses a velocity compares
 RELEASE_SCALE = 10.0  # the release divides by 0.1 s although 6 samples are 0.3 s
 DEAD_BAND = 0.02  # |velocity| below this is direction 0
 COV_EPS = 1e-6  # floor added to the covariance so its log exists when fingertips are still
+_TRIU = np.triu_indices(3)
 
 _SHAPES: dict[str, tuple[int, ...]] = {
     "hand_joints": (16,),
@@ -81,7 +82,10 @@ class RawSignals:
     """Time series at 20 Hz (first axis T) of what the robot measures.
 
     `tactile_norm` is on the release's scale [0.0293, 1]; `contact` is 0/1;
-    `fingertip_pose` is position (3) then unit quaternion (4) per fingertip.
+    `fingertip_pose` is position (3) then unit quaternion (4) per fingertip, the quaternion
+    in the release's order (x, y, z, w), scalar last: in the released recordings,
+    R(ee)^-1 R(tip) read that way turns with the finger's flexion (joints 1-3), read as
+    (w, x, y, z) it follows the end-effector's motion instead (`quat_0..3` = x, y, z, w).
     """
 
     hand_joints: np.ndarray  # [T,16] rad
@@ -124,9 +128,10 @@ def raw_from_release(state: np.ndarray, features: np.ndarray) -> RawSignals:
     )
 
 
-def _lagged(x: np.ndarray) -> np.ndarray:
-    """x[t - LAG], with the first sample standing in for the history before it."""
-    return x[np.maximum(np.arange(len(x)) - LAG, 0)]
+def _lagged(raw: RawSignals) -> RawSignals:
+    """The samples x[t - LAG], with the first sample standing in for the history before it."""
+    index = np.maximum(np.arange(len(raw)) - LAG, 0)
+    return RawSignals(**{name: getattr(raw, name)[index] for name in _SHAPES})
 
 
 def _triu_logcov(points: np.ndarray) -> np.ndarray:
@@ -135,30 +140,37 @@ def _triu_logcov(points: np.ndarray) -> np.ndarray:
     cov = np.einsum("tfi,tfj->tij", centred, centred) / (points.shape[1] - 1) + COV_EPS * np.eye(3)
     eigval, eigvec = np.linalg.eigh(cov)
     logm = np.einsum("tik,tk,tjk->tij", eigvec, np.log(eigval), eigvec)
-    return logm[:, *np.triu_indices(3)]
+    return logm[:, *_TRIU]
 
 
-def _velocities(raw: RawSignals, convention: Convention) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """EE linear, EE angular and fingertip [T,4,7] velocities in the chosen convention."""
-    pose, pose_then = raw.fingertip_pose, _lagged(raw.fingertip_pose)
+def _velocities(raw: RawSignals, then: RawSignals, convention: Convention
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """EE linear, EE angular and fingertip [T,4,7] velocities of `raw` against `then`, the
+    samples LAG earlier, in the chosen convention."""
+    pose, pose_then = raw.fingertip_pose, then.fingertip_pose
     if convention == "release":
-        return (-RELEASE_SCALE * (raw.ee_pos - _lagged(raw.ee_pos)),
-                -RELEASE_SCALE * (raw.ee_rotvec - _lagged(raw.ee_rotvec)),
+        return (-RELEASE_SCALE * (raw.ee_pos - then.ee_pos),
+                -RELEASE_SCALE * (raw.ee_rotvec - then.ee_rotvec),
                 RELEASE_SCALE * np.abs(pose - pose_then))
     if convention != "physical":
         raise ValueError(f"convention must be 'release' or 'physical', got {convention!r}")
     dt = LAG / FPS
     rotation = Rotation.from_rotvec(raw.ee_rotvec)
-    angvel = (rotation * Rotation.from_rotvec(_lagged(raw.ee_rotvec)).inv()).as_rotvec() / dt
+    angvel = (rotation * Rotation.from_rotvec(then.ee_rotvec).inv()).as_rotvec() / dt
     quat_then = pose_then[..., 3:]
     quat_then = quat_then * np.where(np.sum(pose[..., 3:] * quat_then, axis=-1, keepdims=True) < 0, -1.0, 1.0)
     tip_vel = np.concatenate([pose[..., :3] - pose_then[..., :3], pose[..., 3:] - quat_then], axis=-1) / dt
-    return (raw.ee_pos - _lagged(raw.ee_pos)) / dt, angvel, tip_vel
+    return (raw.ee_pos - then.ee_pos) / dt, angvel, tip_vel
 
 
 def compute_features(raw: RawSignals, convention: Convention = "release") -> tuple[np.ndarray, np.ndarray]:
     """State [T,27] and haptic features [T,83] in the release's layout (see module doc)."""
-    ee_vel, ee_angvel, tip_vel = _velocities(raw, convention)
+    return _features(raw, _lagged(raw), convention)
+
+
+def _features(raw: RawSignals, then: RawSignals, convention: Convention) -> tuple[np.ndarray, np.ndarray]:
+    """`compute_features` of the samples `raw`, given the samples LAG earlier `then`."""
+    ee_vel, ee_angvel, tip_vel = _velocities(raw, then, convention)
     tactile = raw.tactile_norm.copy()
     if convention == "release":
         tactile[:, 1] = tactile[:, 0]
@@ -182,8 +194,9 @@ def compute_features(raw: RawSignals, convention: Convention = "release") -> tup
 class HapticFeatureExtractor:
     """Online `compute_features`: one raw sample in, that sample's state and features out.
 
-    It keeps the last LAG + 1 samples and runs `compute_features` over them, so online
-    and batch results are identical by construction.
+    It keeps the last LAG + 1 samples and evaluates the batch formulas on the newest one
+    only, against the oldest kept (its lagged sample): online and batch results are
+    identical by construction, at the cost of one row per step.
     """
 
     def __init__(self, convention: Convention = "release") -> None:
@@ -207,6 +220,5 @@ class HapticFeatureExtractor:
                 raise ValueError(f"step: frame lacks {sorted(missing)}")
             sample = RawSignals(**{name: np.asarray(frame[name])[None] for name in _SHAPES})
         self._history.append(sample)
-        raw = RawSignals(**{n: np.concatenate([getattr(h, n) for h in self._history]) for n in _SHAPES})
-        state, feat = compute_features(raw, self.convention)
-        return state[-1], feat[-1]
+        state, feat = _features(sample, self._history[0], self.convention)
+        return state[0], feat[0]

@@ -43,7 +43,7 @@ def test_pinocchio_and_mujoco_kinematics_agree(kin):
         for quat, name in zip(s.fingertip_quat, FINGERTIP_LINKS, strict=True):
             mj_quat = np.zeros(4)
             mujoco.mju_mat2Quat(mj_quat, d.site(name).xmat)
-            assert abs(abs(quat @ mj_quat) - 1) < 1e-9  # same rotation (q and -q)
+            assert abs(abs(quat @ mj_quat[[1, 2, 3, 0]]) - 1) < 1e-9  # same rotation; (x, y, z, w) vs MuJoCo's (w, x, y, z)
 
 
 def test_ik_reaches_pose_and_fingertips_within_limits(kin):

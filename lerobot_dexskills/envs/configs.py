@@ -19,8 +19,7 @@ from lerobot_dexskills.envs.dexskills_sim_env import ENV_STATE_DIM
 from lerobot_dexskills.envs.tasks import TASKS
 from lerobot_dexskills.layout import FEATURE_DIM, FPS, STATE_DIM
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS
-
-OBS_HAPTIC = "observation.haptic_features"
+from lerobot_dexskills.robots.ur5_allegro.processor import OBS_HAPTIC
 ENTRY_POINT = "lerobot_dexskills.envs.dexskills_sim_env:DexSkillsSimEnv"
 
 

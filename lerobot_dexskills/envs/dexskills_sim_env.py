@@ -5,9 +5,10 @@ recordings from the robot share one action path (safety, IK) and one observation
 
 - `agent_pos` (27) and `haptic_features` (83): the release's `observation.state` and
   `observation.haptic_features`, built by `lerobot_dexskills.features` from the robot's
-  observation (LeRobot's `preprocess_observation` maps them to those keys);
-- `environment_state` (7): the task object's position and (w, x, y, z) quaternion, the
-  object location the paper's skill policies assume known.
+  observation through `ur5_allegro.raw_frame`, as recordings from the robot are (LeRobot's
+  `preprocess_observation` maps them to those keys);
+- `environment_state` (7): the task object's position and (x, y, z, w) quaternion (the
+  release's quaternion order), the object location the paper's skill policies assume known.
 
 The action is the robot's 18-d `[ΔEE, ΔFingertip]` in `ACTION_KEYS` order. Every
 `reset()` and `step()` reports `info["is_success"]`, and the episode terminates on success.
@@ -23,26 +24,12 @@ import numpy as np
 
 from lerobot_dexskills.envs.tasks import make_task
 from lerobot_dexskills.features import HapticFeatureExtractor
-from lerobot_dexskills.layout import FEATURE_DIM, FINGERS, STATE_DIM
-from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS, UR5Allegro, UR5AllegroConfig
+from lerobot_dexskills.layout import FEATURE_DIM, STATE_DIM
+from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS, UR5Allegro, UR5AllegroConfig, raw_frame
 from lerobot_dexskills.sim.robot_description import EE_LINK, PALM_LINK
 from lerobot_dexskills.sim.scene import BOTTLE, N_SPHERES, OBJECTS
 
 ENV_STATE_DIM = 7
-
-
-def raw_frame(obs: dict[str, float]) -> dict[str, np.ndarray]:
-    """The `features.RawSignals` fields of one `ur5_allegro` observation."""
-    return {
-        "hand_joints": np.array([obs[f"{f}_joint{j}.pos"] for f in FINGERS for j in range(4)]),
-        "tactile_norm": np.array([obs[f"{f}.tactile_norm"] for f in FINGERS]),
-        "contact": np.array([obs[f"{f}.contact"] for f in FINGERS]),
-        "ee_pos": np.array([obs[f"ee.pos.{a}"] for a in "xyz"]),
-        "ee_rotvec": np.array([obs[f"ee.rotvec.{a}"] for a in "xyz"]),
-        "fingertip_pose": np.array(
-            [[obs[f"{f}.tip.{c}"] for c in ("x", "y", "z", "qw", "qx", "qy", "qz")] for f in FINGERS]
-        ),
-    }
 
 
 class DexSkillsSimEnv(gym.Env):
@@ -175,7 +162,7 @@ class DexSkillsSimEnv(gym.Env):
         return {
             "agent_pos": state.astype(np.float32),
             "haptic_features": features.astype(np.float32),
-            "environment_state": np.concatenate([body.xpos, body.xquat]).astype(np.float32),
+            "environment_state": np.concatenate([body.xpos, body.xquat[[1, 2, 3, 0]]]).astype(np.float32),
         }
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):

@@ -1,1 +1,5 @@
-"""LeRobot policies of the DexSkills plugin."""
+"""Policies provided by the plugin (importing registers them with LeRobot)."""
+
+from lerobot_dexskills.policies.dexskills.configuration_dexskills import DexSkillsConfig
+
+__all__ = ["DexSkillsConfig"]

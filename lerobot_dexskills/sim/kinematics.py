@@ -40,7 +40,12 @@ class KinematicState:
     palm_pos: np.ndarray  # (3,)
     palm_rot: np.ndarray  # (3, 3)
     fingertip_pos: np.ndarray  # (4, 3)
-    fingertip_quat: np.ndarray  # (4, 4) unit quaternions, (w, x, y, z)
+    fingertip_quat: np.ndarray  # (4, 4) unit quaternions, (x, y, z, w) as in the release
+
+    @property
+    def ee_rotvec(self) -> np.ndarray:
+        """Flange orientation (3,) as a rotation vector, angle in [0, pi]."""
+        return pin.log3(self.ee_rot)
 
     @property
     def tips_in_palm(self) -> np.ndarray:
@@ -93,7 +98,7 @@ class Ur5AllegroKinematics:
         self._forward(q)
         frames = self.data.oMf
         tips = [frames[i] for i in self._tips]
-        quats = np.array([pin.Quaternion(t.rotation).coeffs()[[3, 0, 1, 2]] for t in tips])
+        quats = np.array([pin.Quaternion(t.rotation).coeffs() for t in tips])  # (x, y, z, w)
         return KinematicState(
             ee_pos=frames[self._ee].translation.copy(),
             ee_rot=frames[self._ee].rotation.copy(),
@@ -120,28 +125,24 @@ class Ur5AllegroKinematics:
         weights = np.array([1, 1, 1, p.rot_weight, p.rot_weight, p.rot_weight])
         target = pin.SE3(ee_rot, ee_pos)
         for _ in range(p.iterations):
-            self._forward(q)
-            pin.computeJointJacobians(self.model, self.data, self._pin(q))
-            current = self.data.oMf[self._ee]
+            pin.computeJointJacobians(self.model, self.data, self._pin(q))  # placements too
+            pin.updateFramePlacements(self.model, self.data)
+            current, palm = self.data.oMf[self._ee], self.data.oMf[self._palm]
             err = np.concatenate([target.translation - current.translation,
-                                  pin.log3(target.rotation @ current.rotation.T)])  # fmt: skip
-            palm = self.data.oMf[self._palm]
-            tip_err, tip_jac = [], []
-            for i, frame in enumerate(self._tips):
-                tip = palm.rotation.T @ (self.data.oMf[frame].translation - palm.translation)
-                tip_err.append(tips_in_palm[i] - tip)
-                jac = self._jacobian(frame)[:3]
-                tip_jac.append(palm.rotation.T @ jac[:, N_ARM + 4 * i : N_ARM + 4 * i + 4])
-            if max(np.abs(err * weights).max(), np.abs(np.array(tip_err)).max()) < p.tol:
+                                  pin.log3(target.rotation @ current.rotation.T)]) * weights  # fmt: skip
+            tips = np.array([self.data.oMf[frame].translation for frame in self._tips])
+            tip_err = tips_in_palm - (tips - palm.translation) @ palm.rotation
+            if max(np.abs(err).max(), np.abs(tip_err).max()) < p.tol:
                 break
-            jac = self._jacobian(self._ee)[:, :N_ARM] * weights[:, None]
-            q[:N_ARM] += _dls(jac, err * weights, p.damping)
-            for i in range(4):
-                q[N_ARM + 4 * i : N_ARM + 4 * i + 4] += _dls(tip_jac[i], tip_err[i], p.damping)
+            q[:N_ARM] += _dls(self._jacobian(self._ee)[:, :N_ARM] * weights[:, None], err, p.damping)
+            tip_jac = np.stack([palm.rotation.T @ self._jacobian(frame)[:3, N_ARM + 4 * i : N_ARM + 4 * i + 4]
+                                for i, frame in enumerate(self._tips)])  # fmt: skip
+            q[N_ARM:] += _dls(tip_jac, tip_err, p.damping).ravel()  # each finger on its own
             q = np.clip(q, self.lower, self.upper)
         return q
 
 
 def _dls(jac: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray:
-    """Damped least-squares step J^T (J J^T + λ I)^-1 e."""
-    return jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(jac.shape[0]), err)
+    """Damped least-squares step J^T (J J^T + λ I)^-1 e, batched over leading axes."""
+    jac_t = np.swapaxes(jac, -1, -2)
+    return (jac_t @ np.linalg.solve(jac @ jac_t + damping * np.eye(jac.shape[-2]), err[..., None]))[..., 0]

@@ -12,6 +12,7 @@ step at well over 20x real time on one core) and for robust contacts:
   UR5 and Allegro.
 - The objects are rigid bodies with soft contacts (no flex bodies). The bottle is a
   thin-walled box shell open at the top, holding a few small spheres to pour.
+- MuJoCo's sleeping is on: bodies at rest cost nothing until touched.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ TABLE_TOP = 0.0  # the UR5 base stands on the table top, z = 0
 # Collision bit masks: hand (2) touches objects and table (1), never itself.
 _HAND_BITS = (2, 0)
 _WORLD_BITS = (1, 3)
+_NETFORCE = 3  # contact sensor reduction "netforce" (MJCF reduce="netforce")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -99,12 +101,15 @@ def _bottle_body(parent: mujoco.MjsBody, pos: tuple[float, float, float]) -> Non
     sx, sy, sz = (s / 2 for s in BOTTLE.size)
     w = BOTTLE_WALL / 2
     mouth = 0.017  # half width of the opening
+    # The walls stand on the bottom plate, so only the bottom touches the table (4 contacts
+    # rather than 20 while the bottle stands).
+    wz, wh = w, sz - w  # wall centre height and half height
     plates = [
         ((0, 0, -sz + w), (sx, sy, w)),  # bottom
-        ((sx - w, 0, 0), (w, sy, sz)),
-        ((-sx + w, 0, 0), (w, sy, sz)),
-        ((0, sy - w, 0), (sx - 2 * w, w, sz)),
-        ((0, -sy + w, 0), (sx - 2 * w, w, sz)),
+        ((sx - w, 0, wz), (w, sy, wh)),
+        ((-sx + w, 0, wz), (w, sy, wh)),
+        ((0, sy - w, wz), (sx - 2 * w, w, wh)),
+        ((0, -sy + w, wz), (sx - 2 * w, w, wh)),
     ]
     ring = (sx - mouth) / 2  # the four shoulder plates around the mouth
     for sign in (1, -1):
@@ -165,7 +170,14 @@ def _configure_robot(spec: mujoco.MjSpec) -> None:
         act.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
         act.forcerange = [-HAND_FORCE, HAND_FORCE]
     for link in FINGERTIP_LINKS:
-        spec.body(link).add_site(name=link, size=[FINGERTIP_RADIUS, 0, 0], rgba=(1, 0, 0, 0.3), group=4)
+        tip = spec.body(link)
+        tip.add_site(name=link, size=[FINGERTIP_RADIUS, 0, 0], rgba=(1, 0, 0, 0.3), group=4)
+        pad = next(g for g in tip.geoms if g.contype)
+        pad.name = f"{link}_pad"
+        # The 3-axis tactile sensor: net contact force on the pad (world frame, exerted by
+        # the pad on what it touches), computed by MuJoCo at every physics step.
+        spec.add_sensor(name=f"{link}_force", type=mujoco.mjtSensor.mjSENS_CONTACT, objtype=mujoco.mjtObj.mjOBJ_GEOM,
+                        objname=pad.name, intprm=[1 << int(mujoco.mjtConDataField.mjCONDATA_FORCE), _NETFORCE, 1])  # fmt: skip
     spec.body(EE_LINK).add_site(name=EE_LINK, size=[0.01, 0, 0], group=4)
 
 
@@ -176,6 +188,9 @@ def _add_world(spec: mujoco.MjSpec) -> None:
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.impratio = 10.0
+    # Objects at rest (parked ones, the bottle's spheres) sleep: no contact solving for them
+    # until something awake touches them.
+    spec.option.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
     spec.visual.global_.offwidth, spec.visual.global_.offheight = 640, 480
     world.add_light(pos=(0.5, 0, 1.5), dir=(0, 0, -1), diffuse=(0.7, 0.7, 0.7))
     world.add_camera(name="front", pos=(1.25, 0.0, 0.6), xyaxes=(0, 1, 0, -0.42, 0, 0.91))

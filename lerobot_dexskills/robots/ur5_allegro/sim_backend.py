@@ -1,10 +1,11 @@
 """The MuJoCo backend of `ur5_allegro`: the scene of `lerobot_dexskills.sim.scene`.
 
 `command()` writes the joint targets and advances the physics by one control period
-(1/fps), so simulated time advances with the control loop. Fingertip forces are the net
-contact force on each fingertip sphere (`mj_contactForce` over the contacts touching it,
-summed, in the fingertip frame): what a 3-axis magnetic tactile sensor reports. They are
-sampled once per control period, at its last physics step.
+(1/fps), so simulated time advances with the control loop. Fingertip forces come from
+the scene's MuJoCo contact sensors, one per fingertip pad (net contact force, see
+`sim.scene`), turned into the force on the fingertip in its own frame: what a 3-axis
+magnetic tactile sensor reports. They are sampled once per control period, at its last
+physics step.
 """
 
 from __future__ import annotations
@@ -38,10 +39,9 @@ class MujocoBackend:
         self._qadr = np.array([m.joint(n).qposadr[0] for n in joints])
         self._vadr = np.array([m.joint(n).dofadr[0] for n in joints])
         self._act = np.array([m.actuator(n).id for n in joints])
-        self._tip_geom = np.array([
-            next(g for g in range(m.ngeom) if m.geom_bodyid[g] == m.body(link).id and m.geom_contype[g])
-            for link in FINGERTIP_LINKS
-        ])  # fmt: skip
+        self._tip_geom = np.array([m.geom(f"{link}_pad").id for link in FINGERTIP_LINKS])
+        self._tip_force = np.concatenate([m.sensor_adr[m.sensor(f"{link}_force").id] + np.arange(3)
+                                          for link in FINGERTIP_LINKS])  # fmt: skip
         self._tip_site = np.array([m.site(link).id for link in FINGERTIP_LINKS])
         self.substeps = round(1.0 / (self.fps * m.opt.timestep))
         if self.substeps < 1:
@@ -66,19 +66,11 @@ class MujocoBackend:
                               fingertip_force=self._fingertip_forces())  # fmt: skip
 
     def _fingertip_forces(self) -> np.ndarray:
-        m, d = self.model, self.data
-        forces = np.zeros((len(FINGERTIP_LINKS), 3))
-        wrench = np.zeros(6)
-        geom1, geom2 = d.contact.geom1, d.contact.geom2
-        for tip, geom in enumerate(self._tip_geom):
-            for i in np.flatnonzero((geom1 == geom) | (geom2 == geom)):
-                mujoco.mj_contactForce(m, d, i, wrench)
-                # The contact frame's first row is the normal, from geom1 to geom2; the
-                # force is the one geom1 exerts on geom2.
-                f_world = d.contact.frame[i].reshape(3, 3).T @ wrench[:3]
-                sign = 1.0 if geom2[i] == geom else -1.0
-                forces[tip] += sign * d.site_xmat[self._tip_site[tip]].reshape(3, 3).T @ f_world
-        return forces
+        """(4, 3) force on each fingertip in its frame; the sensors give the pads' push in
+        the world frame, i.e. minus the force on them."""
+        world = self.data.sensordata[self._tip_force].reshape(-1, 1, 3)
+        rot = self.data.site_xmat[self._tip_site].reshape(-1, 3, 3)
+        return -(world @ rot)[:, 0]
 
     def command(self, q_target: np.ndarray) -> None:
         self.data.ctrl[self._act] = q_target

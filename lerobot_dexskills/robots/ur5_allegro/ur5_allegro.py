@@ -33,7 +33,7 @@ from lerobot_dexskills.sim.kinematics import N_ARM, Ur5AllegroKinematics
 
 logger = logging.getLogger(__name__)
 
-QUAT = ("qw", "qx", "qy", "qz")
+QUAT = ("qx", "qy", "qz", "qw")  # the release's fingertip quaternion order (see `features.RawSignals`)
 EE_ACTION_KEYS = [f"ee.delta.{a}" for a in (*XYZ, "rx", "ry", "rz")]
 FINGERTIP_ACTION_KEYS = [f"{f}.delta.{a}" for f in FINGERS for a in XYZ]
 ACTION_KEYS = EE_ACTION_KEYS + FINGERTIP_ACTION_KEYS
@@ -127,7 +127,7 @@ class UR5Allegro(Robot):
         vel, angvel = self.kinematics.ee_twist(reading.q, reading.dq)
         tactile_norm, contact = self.tactile.update(reading.fingertip_force)
         values = np.concatenate([
-            k.ee_pos, Rotation.from_matrix(k.ee_rot).as_rotvec(), vel, angvel, reading.q[N_ARM:],
+            k.ee_pos, k.ee_rotvec, vel, angvel, reading.q[N_ARM:],
             np.hstack([k.fingertip_pos, k.fingertip_quat]).ravel(), reading.fingertip_force.ravel(),
             tactile_norm, contact,
         ])  # fmt: skip
@@ -169,7 +169,7 @@ class UR5Allegro(Robot):
             if magnitude == 0:
                 continue
             # The force on the fingertip points out of the object; moving against it pushes in.
-            tip_rot = Rotation.from_quat(frames.fingertip_quat[i], scalar_first=True).as_matrix()
+            tip_rot = Rotation.from_quat(frames.fingertip_quat[i]).as_matrix()
             normal = frames.palm_rot.T @ tip_rot @ (force / magnitude)
             step = delta[6 + 3 * i : 9 + 3 * i]
             into = min(float(step @ normal), 0.0)

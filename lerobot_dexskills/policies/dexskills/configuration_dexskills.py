@@ -1,0 +1,214 @@
+"""Configuration of the `dexskills` policy: haptic skill segmenter + one MLP per skill."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.configs.types import NormalizationMode
+from lerobot.optim.optimizers import AdamWConfig
+from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
+
+from lerobot_dexskills.layout import FEATURE_DIM, FPS, STATE_DIM
+from lerobot_dexskills.skills import parse_skill_sequence
+
+HAPTIC_FEATURES = "observation.haptic_features"
+STATE = "observation.state"
+ENV_STATE = "observation.environment_state"
+
+# Segmenter variants (the paper's Table III, "Comparative Performance Evaluation"):
+# name -> (input/target keys, decoder target: "next" window, "same" window, or None = no decoder)
+VARIANTS: dict[str, tuple[tuple[str, ...], str | None]] = {
+    "dexskills": ((HAPTIC_FEATURES, STATE), "next"),  # auto-regressive AE + label decoder, trained jointly
+    "pretrained_ae": ((HAPTIC_FEATURES, STATE), "next"),  # AE first (pretrain_steps), then the label decoder alone
+    "feature_recovery": ((HAPTIC_FEATURES, STATE), "same"),  # AE reconstructs its input: no temporal prediction
+    "feature_encoder": ((HAPTIC_FEATURES, STATE), None),  # encoder + label decoder, no decoder
+    "raw_haptic": ((STATE,), "next"),  # raw haptic data only (state)
+    "calculated_features": ((HAPTIC_FEATURES,), "next"),  # calculated features only
+}
+
+
+@PreTrainedConfig.register_subclass("dexskills")
+@dataclass
+class DexSkillsConfig(PreTrainedConfig):
+    """DexSkills (Mao, Giudici et al.): segment haptic demonstrations into 20 primitive skills and
+    execute a skill sequence with one behaviour-cloning MLP per skill.
+
+    Inputs: `observation.haptic_features` (83) and `observation.state` (27) in the release's layout
+    (the converter's datasets, or recordings of the `ur5_allegro` robot); optionally
+    `observation.environment_state` (the object pose, which the paper's skill policies assume known).
+    Output: `action`, whatever its width in the dataset. Labels come from each training frame's
+    `task` string (a primitive frame's task is its skill's snake_case name).
+
+    Temporal window:
+        fps: dataset frame rate; checked against the dataset at construction.
+        window_offsets_s: times of the segmenter's input frames relative to the current one
+            (the paper's [t-0.2, t-0.1, t] s).
+        prediction_offset_s: how far ahead the auto-regressive target window lies (0.1 s: the
+            window [t-0.1, t, t+0.1]). The LeRobot `observation_delta_indices` are derived from both.
+
+    Segmenter (see `segmenter.HapticSegmenter`):
+        variant: one of VARIANTS (Table III); `dexskills` is the paper's method.
+        encoder_dims, latent_dim, n_residual_blocks, label_decoder_dims: the authors' architecture
+            (1024-512-512-512-512, latent 512, 2 residual blocks, label decoder 512-256-128-20).
+        dropout: dropout after every hidden activation of the segmenter.
+        input_noise_std: Gaussian noise (in normalised units) added to input windows in training:
+            the recordings to segment come from other sessions than the training demonstrations.
+        label_smoothing: cross-entropy label smoothing.
+        reconstruction_weight / classification_weight: weights of MSE(target window) and CE(skill).
+        pretrain_steps: for `pretrained_ae`, optimiser steps of AE-only training before the label
+            decoder is trained alone on the frozen encoder (the step counter is saved in checkpoints).
+        excluded_feature_dims: haptic feature dims never fed to the segmenter (default: the
+            triu(log cov) terms 71-82, which cannot be recomputed for new recordings).
+        normalization_std_floor: lower bound on the standard deviation used to z-score each dim, so
+            dims constant in the training data (state 12, features 12-14) stay finite on other data.
+
+    Skill bank:
+        skill_bank_hidden_dims: hidden widths of each skill's MLP.
+        segmenter_loss_weight / skill_bank_loss_weight: weights of the two parts in `forward`'s loss.
+
+    Smoothing and acting:
+        smoothing_window_s: the paper's 1.5 s window of summed softmax probabilities.
+        mode: `plan` follows `plan` (or the `task` string sent with observations) as a comma-separated
+            list of snake_case skills; `recognise` segments online and acts with the recognised skill.
+        plan: the skill sequence for `plan` mode, e.g. "reach,flip,pre_touch,touch".
+        transition: `auto` advances the plan by the rule documented in `modeling_dexskills`; `operator`
+            advances only on `policy.next_skill()` (the paper's operator).
+        min_skill_fraction / max_skill_fraction: the auto rule's bounds, as fractions of a skill's
+            median demonstrated duration.
+        switch_confidence: smoothed probability of the next planned skill that triggers an early switch.
+
+    Optimiser: AdamW (`optimizer_lr`, `optimizer_weight_decay`), cosine decay with warm-up
+    (`scheduler_warmup_steps`, `scheduler_decay_steps`, `scheduler_decay_lr`).
+    """
+
+    fps: int = FPS
+    window_offsets_s: tuple[float, ...] = (-0.2, -0.1, 0.0)
+    prediction_offset_s: float = 0.1
+
+    variant: str = "dexskills"
+    encoder_dims: tuple[int, ...] = (1024, 512, 512, 512, 512)
+    latent_dim: int = 512
+    n_residual_blocks: int = 2
+    label_decoder_dims: tuple[int, ...] = (256, 128)
+    dropout: float = 0.1
+    input_noise_std: float = 0.1
+    label_smoothing: float = 0.1
+    reconstruction_weight: float = 1.0
+    classification_weight: float = 1.0
+    pretrain_steps: int = 1000
+    excluded_feature_dims: tuple[int, ...] = tuple(range(71, 83))
+    normalization_std_floor: float = 1e-2
+
+    skill_bank_hidden_dims: tuple[int, ...] = (256, 256)
+    segmenter_loss_weight: float = 1.0
+    skill_bank_loss_weight: float = 1.0
+
+    smoothing_window_s: float = 1.5
+    mode: str = "plan"
+    plan: str | None = None
+    transition: str = "auto"
+    min_skill_fraction: float = 0.5
+    max_skill_fraction: float = 1.5
+    switch_confidence: float = 0.6
+
+    optimizer_lr: float = 1e-3
+    optimizer_weight_decay: float = 1e-4
+    scheduler_warmup_steps: int = 100
+    scheduler_decay_steps: int = 5000
+    scheduler_decay_lr: float = 1e-5
+
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "STATE": NormalizationMode.MEAN_STD,
+            "ENV": NormalizationMode.MEAN_STD,
+            "ACTION": NormalizationMode.MEAN_STD,
+        }
+    )
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
+        if self.mode not in ("plan", "recognise"):
+            raise ValueError(f"mode must be 'plan' or 'recognise', got {self.mode!r}")
+        if self.transition not in ("auto", "operator"):
+            raise ValueError(f"transition must be 'auto' or 'operator', got {self.transition!r}")
+        if self.plan is not None:
+            parse_skill_sequence(self.plan)  # raises on unknown names
+        if self.fps <= 0:
+            raise ValueError(f"fps must be positive, got {self.fps}")
+        offsets = [*self.window_offsets_s, self.prediction_offset_s]
+        for t in offsets:
+            if abs(t * self.fps - round(t * self.fps)) > 1e-6:
+                raise ValueError(f"offset {t} s is not a whole number of frames at {self.fps} fps")
+        if list(self.window_offsets_s) != sorted(self.window_offsets_s) or self.window_offsets_s[-1] != 0.0:
+            raise ValueError(f"window_offsets_s must be increasing and end at 0.0, got {self.window_offsets_s}")
+        if self.prediction_offset_s <= 0:
+            raise ValueError(f"prediction_offset_s must be positive, got {self.prediction_offset_s}")
+        if not all(0 <= d < FEATURE_DIM for d in self.excluded_feature_dims):
+            raise ValueError(f"excluded_feature_dims must lie in 0..{FEATURE_DIM - 1}, got {self.excluded_feature_dims}")
+        if self.normalization_std_floor <= 0:
+            raise ValueError("normalization_std_floor must be positive")
+        if not 0 < self.min_skill_fraction <= self.max_skill_fraction:
+            raise ValueError("need 0 < min_skill_fraction <= max_skill_fraction")
+        if self.smoothing_window_s <= 0:
+            raise ValueError("smoothing_window_s must be positive")
+
+    # -- temporal indices -------------------------------------------------------------------
+    @property
+    def input_indices(self) -> list[int]:
+        """Frame offsets of the segmenter's input window ([-4, -2, 0] at 20 fps)."""
+        return [round(t * self.fps) for t in self.window_offsets_s]
+
+    @property
+    def target_indices(self) -> list[int]:
+        """Frame offsets of the auto-regressive target window ([-2, 0, 2])."""
+        return [i + round(self.prediction_offset_s * self.fps) for i in self.input_indices]
+
+    @property
+    def observation_delta_indices(self) -> list[int]:
+        return sorted(set(self.input_indices) | set(self.target_indices))
+
+    @property
+    def action_delta_indices(self) -> None:
+        return None
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None
+
+    @property
+    def smoothing_window(self) -> int:
+        """The smoothing window in frames (30 at 20 fps)."""
+        return max(1, round(self.smoothing_window_s * self.fps))
+
+    @property
+    def segmenter_keys(self) -> tuple[str, ...]:
+        return VARIANTS[self.variant][0]
+
+    @property
+    def decoder_target(self) -> str | None:
+        return VARIANTS[self.variant][1]
+
+    def get_optimizer_preset(self) -> AdamWConfig:
+        return AdamWConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay)
+
+    def get_scheduler_preset(self) -> CosineDecayWithWarmupSchedulerConfig:
+        return CosineDecayWithWarmupSchedulerConfig(
+            peak_lr=self.optimizer_lr,
+            decay_lr=self.scheduler_decay_lr,
+            num_warmup_steps=self.scheduler_warmup_steps,
+            num_decay_steps=self.scheduler_decay_steps,
+        )
+
+    def validate_features(self) -> None:
+        expected = {HAPTIC_FEATURES: FEATURE_DIM, STATE: STATE_DIM}
+        for key in self.segmenter_keys:
+            ft = self.input_features.get(key)
+            if ft is None:
+                raise ValueError(f"the dexskills policy needs input feature {key!r}; got {sorted(self.input_features)}")
+            if tuple(ft.shape) != (expected[key],):
+                raise ValueError(f"{key} must have shape ({expected[key]},) (the release's layout), got {tuple(ft.shape)}")
+        if "action" not in self.output_features:
+            raise ValueError("the dexskills policy needs an 'action' output feature")

@@ -1,0 +1,319 @@
+"""The `dexskills` LeRobot policy: a haptic skill segmenter and a bank of per-skill MLPs.
+
+Training (`forward`): the segmenter (auto-regressive autoencoder + label decoder, or one of the
+paper's baselines, see `VARIANTS`) learns skill labels from each frame's `task` string; each
+skill's MLP learns the demonstrated action by behaviour cloning on that skill's frames only.
+One loss, both parts logged separately, so one `lerobot-train` run trains everything.
+
+Acting (`select_action`), per batch row:
+- `recognise` mode: the skill is the causal smoothing (over `smoothing_window_s`) of the
+  segmenter's probabilities on the last frames.
+- `plan` mode: the skill follows a sequence (config `plan`, else the row's `task` string).
+  With `transition="operator"` only `next_skill()` advances it (the paper's operator). With
+  `transition="auto"` the rule learned from the demonstrations is: leave skill s once the time
+  spent in it reaches `max_skill_fraction` x its median demonstrated duration, or earlier (but
+  after `min_skill_fraction` x that duration) when the segmenter's causally smoothed
+  recognition of the next planned skill reaches `switch_confidence`.
+A frame with NaN/Inf values is not used: the row holds its last safe action (zeros, i.e. the
+dataset's mean action, before the first one) and the fault is counted in `faults`.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F  # noqa: N812
+from torch import Tensor, nn
+
+from lerobot.policies.pretrained import PreTrainedPolicy
+from lerobot_dexskills.evaluation.smoothing import CausalSmoother
+from lerobot_dexskills.layout import FEATURE_DIM
+from lerobot_dexskills.policies.dexskills.configuration_dexskills import (
+    ENV_STATE, HAPTIC_FEATURES, STATE, DexSkillsConfig,
+)
+from lerobot_dexskills.policies.dexskills.segmenter import MLP, HapticSegmenter
+from lerobot_dexskills.skills import NUM_SKILLS, SKILLS, parse_skill_sequence
+
+_SKILL_BY_NAME = {s.name: s.index for s in SKILLS}
+DEFAULT_SKILL_DURATION_S = 3.0  # used for skills the training data had no demonstration of
+
+
+@dataclass
+class CurrentSkill:
+    """The skill a batch row is executing, for logging."""
+
+    index: int
+    name: str
+    confidence: float  # smoothed segmenter probability of the recognised skill
+
+
+class SkillBank(nn.Module):
+    """One MLP per skill, observation -> action; only the MLPs of the skills present in a batch run."""
+
+    def __init__(self, num_skills: int, in_dim: int, hidden_dims: tuple[int, ...], out_dim: int) -> None:
+        super().__init__()
+        self.mlps = nn.ModuleList(MLP(in_dim, [*hidden_dims, out_dim], final_activation=False) for _ in range(num_skills))
+
+    def forward(self, obs: Tensor, skills: Tensor) -> Tensor:
+        out = obs.new_empty(obs.shape[0], self.mlps[0].out_dim)
+        for s in skills.unique().tolist():
+            rows = skills == s
+            out[rows] = self.mlps[s](obs[rows])
+        return out
+
+
+class DexSkillsPolicy(PreTrainedPolicy):
+    config_class = DexSkillsConfig
+    name = "dexskills"
+
+    def __init__(self, config: DexSkillsConfig, dataset_meta=None, **kwargs) -> None:
+        super().__init__(config)
+        config.validate_features()
+        if dataset_meta is not None and int(dataset_meta.fps) != config.fps:
+            raise ValueError(
+                f"the dataset runs at {dataset_meta.fps} fps but the policy's windows are set for {config.fps} fps; "
+                f"set --policy.fps={dataset_meta.fps}"
+            )
+        self.config = config
+        kept = [d for d in range(FEATURE_DIM) if d not in set(config.excluded_feature_dims)]
+        self.register_buffer("feature_dims", torch.tensor(kept, dtype=torch.long), persistent=False)
+        widths = {HAPTIC_FEATURES: len(kept), STATE: config.input_features[STATE].shape[0]}
+        frame_dim = sum(widths[k] for k in config.segmenter_keys)
+        self.frame_dim = frame_dim
+        target = config.decoder_target
+        self.segmenter = HapticSegmenter(
+            input_dim=frame_dim * len(config.input_indices),
+            target_dim=frame_dim * len(config.target_indices) if target == "next" else frame_dim * len(config.input_indices),
+            num_classes=NUM_SKILLS,
+            encoder_dims=config.encoder_dims,
+            latent_dim=config.latent_dim,
+            n_residual_blocks=config.n_residual_blocks,
+            label_decoder_dims=config.label_decoder_dims,
+            dropout=config.dropout,
+            use_decoder=target is not None,
+        )
+        self.bank_keys = [k for k in (STATE, ENV_STATE) if k in config.input_features]
+        bank_in = sum(config.input_features[k].shape[0] for k in self.bank_keys)
+        self.action_dim = config.output_features["action"].shape[0]
+        self.skill_bank = SkillBank(NUM_SKILLS, bank_in, config.skill_bank_hidden_dims, self.action_dim)
+        # Saved in checkpoints: the "pre-trained AE" stage counter and the demonstrated durations.
+        self.register_buffer("train_step", torch.zeros((), dtype=torch.long))
+        self.register_buffer("skill_duration_s", _median_durations(dataset_meta, config.fps))
+        self.faults = 0
+        self.reset()
+
+    # -- training ----------------------------------------------------------------------------
+    def get_optim_params(self) -> dict:
+        return self.parameters()
+
+    def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
+        labels = self._labels(batch)
+        x, target, valid = self._windows(batch)
+        cfg = self.config
+        if self.training and cfg.input_noise_std > 0:
+            x = x + cfg.input_noise_std * torch.randn_like(x)
+        out = self.segmenter(x)
+        stats: dict[str, float] = {}
+        pretraining = cfg.variant == "pretrained_ae" and int(self.train_step) < cfg.pretrain_steps
+        if cfg.variant == "pretrained_ae" and not pretraining:  # stage 2: label decoder on the frozen AE
+            logits = self.segmenter.label_head(self.segmenter.label_trunk(out.latent.detach()))
+        else:
+            logits = out.logits
+        ce = F.cross_entropy(logits[valid], labels[valid], label_smoothing=cfg.label_smoothing) if valid.any() else logits.sum() * 0
+        seg_loss = 0 if pretraining else cfg.classification_weight * ce
+        if out.reconstruction is not None and (cfg.variant != "pretrained_ae" or pretraining):
+            mse = F.mse_loss(out.reconstruction[valid], target[valid]) if valid.any() else out.reconstruction.sum() * 0
+            seg_loss = seg_loss + cfg.reconstruction_weight * mse
+            stats["reconstruction_loss"] = mse.item()
+        stats["classification_loss"] = ce.item()
+        stats["segmenter_accuracy"] = (logits[valid].argmax(-1) == labels[valid]).float().mean().item() if valid.any() else math.nan
+
+        actions = self.skill_bank(self._bank_obs(batch), labels)
+        bank_loss = F.mse_loss(actions, batch["action"])
+        stats["skill_bank_loss"] = bank_loss.item()
+        loss = cfg.segmenter_loss_weight * seg_loss + cfg.skill_bank_loss_weight * bank_loss
+        stats["segmenter_loss"] = float(seg_loss)
+        if self.training:
+            self.train_step += 1
+        return loss, stats
+
+    def _labels(self, batch: dict) -> Tensor:
+        tasks = batch.get("task")
+        if tasks is None:
+            raise ValueError("training batches need each frame's `task` (its skill name); none was given")
+        tasks = [tasks] if isinstance(tasks, str) else list(tasks)
+        unknown = sorted({t for t in tasks if t not in _SKILL_BY_NAME})
+        if unknown:
+            raise ValueError(
+                f"training frames need skill labels: each frame's task must be a skill name, got {unknown[:3]}; "
+                "train on a primitives dataset (`dexskills convert` writes one) or one recorded with skill tasks"
+            )
+        return torch.tensor([_SKILL_BY_NAME[t] for t in tasks], device=self.train_step.device)
+
+    def _frame(self, batch: dict, i: int) -> Tensor:
+        """Segmenter frames at position i of the batch's time axis: [B, frame_dim]."""
+        parts = []
+        for key in self.config.segmenter_keys:
+            x = batch[key][:, i]
+            parts.append(x.index_select(-1, self.feature_dims) if key == HAPTIC_FEATURES else x)
+        return torch.cat(parts, dim=-1)
+
+    def _windows(self, batch: dict) -> tuple[Tensor, Tensor, Tensor]:
+        """Input window, decoder target window and the rows whose frames are all real (no padding)."""
+        cfg = self.config
+        pos = {d: i for i, d in enumerate(cfg.observation_delta_indices)}
+        for key in cfg.segmenter_keys:
+            if batch[key].ndim != 3 or batch[key].shape[1] != len(pos):
+                raise ValueError(
+                    f"{key} must be [B, {len(pos)}, D] (frames at offsets {cfg.observation_delta_indices}); got "
+                    f"{tuple(batch[key].shape)}: was the dataset made with the policy's delta_timestamps?"
+                )
+        x = torch.cat([self._frame(batch, pos[d]) for d in cfg.input_indices], dim=-1)
+        needed = cfg.input_indices
+        if cfg.decoder_target == "next":
+            target = torch.cat([self._frame(batch, pos[d]) for d in cfg.target_indices], dim=-1)
+            needed = cfg.observation_delta_indices
+        else:
+            target = x
+        pad = batch.get(f"{cfg.segmenter_keys[0]}_is_pad")
+        valid = torch.ones(x.shape[0], dtype=torch.bool, device=x.device) if pad is None else ~pad[:, [pos[d] for d in needed]].any(-1)
+        return x, target, valid
+
+    def _bank_obs(self, batch: dict) -> Tensor:
+        """The skill bank's observation at the current frame: [B, in_dim]."""
+        now = self.config.observation_delta_indices.index(0)
+        return torch.cat([batch[k][:, now] if batch[k].ndim == 3 else batch[k] for k in self.bank_keys], dim=-1)
+
+    # -- segmentation ------------------------------------------------------------------------
+    @torch.no_grad()
+    def skill_probabilities(self, batch: dict[str, Tensor]) -> tuple[Tensor, Tensor]:
+        """Unsmoothed skill probabilities [B, 20] and the label decoder's features (for t-SNE)
+        of normalised windowed frames ([B, T, D] at `observation_delta_indices`)."""
+        x, _, _ = self._windows(batch)
+        out = self.segmenter(x)
+        return out.logits.softmax(-1), out.label_features
+
+    # -- acting ------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget history, plans and smoothing (LeRobot calls it at every episode start)."""
+        self._history: Tensor | None = None  # [B, H, frame_dim] normalised segmenter frames, oldest first
+        self._smoother = CausalSmoother(self.config.smoothing_window)
+        self._plan: list[list[int]] = []
+        self._plan_pos: np.ndarray = np.zeros(0, dtype=np.int64)
+        self._steps_in_skill: np.ndarray = np.zeros(0, dtype=np.int64)
+        self._last_action: Tensor | None = None
+        self.current_skill: list[CurrentSkill] = []
+
+    def next_skill(self, rows: list[int] | None = None) -> None:
+        """Operator call: advance the plan of the given rows (all by default) to its next skill."""
+        for r in range(len(self._plan)) if rows is None else rows:
+            self._advance(r)
+
+    def _advance(self, row: int) -> None:
+        if self._plan_pos[row] < len(self._plan[row]) - 1:
+            self._plan_pos[row] += 1
+            self._steps_in_skill[row] = 0
+
+    def _start_plans(self, batch: dict, n: int) -> None:
+        if self.config.plan is not None:
+            sequences = [self.config.plan] * n
+        else:
+            tasks = batch.get("task")
+            if tasks is None:
+                raise ValueError("plan mode needs a skill sequence: set --policy.plan or send it as the task string")
+            sequences = [tasks] * n if isinstance(tasks, str) else list(tasks)
+        self._plan = [[s.index for s in parse_skill_sequence(seq)] for seq in sequences]
+        self._plan_pos = np.zeros(n, dtype=np.int64)
+        self._steps_in_skill = np.zeros(n, dtype=np.int64)
+
+    def _check_observation(self, batch: dict) -> None:
+        for key, ft in self.config.input_features.items():
+            if key not in batch:
+                raise ValueError(f"observation is missing {key!r}; the policy was trained with {sorted(self.config.input_features)}")
+            if batch[key].ndim != 2 or batch[key].shape[-1] != ft.shape[0]:
+                raise ValueError(f"{key} must be [B, {ft.shape[0]}], got {tuple(batch[key].shape)}")
+
+    def _window_from_history(self) -> dict[str, Tensor]:
+        """A one-frame-per-offset batch from the history, edge-padded like LeRobot's loader."""
+        h = self._history.shape[1]
+        idx = [max(0, h - 1 + d) for d in self.config.input_indices]
+        return torch.cat([self._history[:, i] for i in idx], dim=-1)
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        return self.select_action(batch).unsqueeze(1)
+
+    @torch.no_grad()
+    def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        """One action [B, action_dim] (normalised) for single frames [B, D] as `lerobot-eval` sends them."""
+        self._check_observation(batch)
+        cfg = self.config
+        n = batch[STATE].shape[0]
+        obs = {k: batch[k].unsqueeze(1) for k in cfg.input_features}
+        finite = torch.stack([torch.isfinite(v).all(-1).squeeze(1) for v in obs.values()]).all(0)
+        frame = self._frame(obs, 0)
+        if self._history is None:
+            self._history = frame.unsqueeze(1)
+            self._last_action = frame.new_zeros(n, self.action_dim)
+            if cfg.mode == "plan":
+                self._start_plans(batch, n)
+        else:
+            frame = torch.where(finite[:, None], frame, self._history[:, -1])  # a bad frame never enters history
+            keep = -cfg.input_indices[0]
+            self._history = torch.cat([self._history[:, -keep:], frame.unsqueeze(1)], dim=1)
+        window = self._window_from_history()
+        window = torch.where(torch.isfinite(window), window, torch.zeros_like(window))
+        probs = self.segmenter(window).logits.softmax(-1)
+        recognised, confidence = self._smoother.update(probs.cpu().numpy())
+
+        if cfg.mode == "recognise":
+            skills = recognised.copy()
+        else:
+            skills = np.array([self._plan[r][self._plan_pos[r]] for r in range(n)])
+            self._steps_in_skill += 1
+            if cfg.transition == "auto":
+                self._auto_transition(recognised, confidence)
+                skills = np.array([self._plan[r][self._plan_pos[r]] for r in range(n)])
+        bank_obs = torch.cat([batch[k] for k in self.bank_keys], dim=-1)
+        bank_obs = torch.where(torch.isfinite(bank_obs), bank_obs, torch.zeros_like(bank_obs))
+        action = self.skill_bank(bank_obs, torch.as_tensor(skills, device=bank_obs.device))
+        if not finite.all():
+            self.faults += int((~finite).sum())
+            logging.warning("dexskills: %d observation row(s) with NaN/Inf; holding the last safe action", int((~finite).sum()))
+            action = torch.where(finite[:, None], action, self._last_action)
+        self._last_action = action
+        self.current_skill = [CurrentSkill(int(s), SKILLS[int(s)].name, float(c)) for s, c in zip(skills, confidence)]
+        return action
+
+    def _auto_transition(self, recognised: np.ndarray, confidence: np.ndarray) -> None:
+        cfg = self.config
+        for r in range(len(self._plan)):
+            plan, pos = self._plan[r], self._plan_pos[r]
+            if pos >= len(plan) - 1:
+                continue
+            elapsed = self._steps_in_skill[r] / cfg.fps
+            duration = float(self.skill_duration_s[plan[pos]])
+            nxt = plan[pos + 1]
+            if elapsed >= cfg.max_skill_fraction * duration or (
+                elapsed >= cfg.min_skill_fraction * duration and recognised[r] == nxt and confidence[r] >= cfg.switch_confidence
+            ):
+                self._advance(r)
+
+
+def _median_durations(dataset_meta, fps: int) -> Tensor:
+    """Median demonstrated duration (s) of each skill, from episodes whose task is a skill name."""
+    durations = torch.full((NUM_SKILLS,), DEFAULT_SKILL_DURATION_S)
+    if dataset_meta is None or getattr(dataset_meta, "episodes", None) is None:
+        return durations
+    lengths: dict[int, list[int]] = {}
+    for tasks, length in zip(dataset_meta.episodes["tasks"], dataset_meta.episodes["length"]):
+        names = [t for t in tasks if t in _SKILL_BY_NAME]
+        if len(names) == 1:
+            lengths.setdefault(_SKILL_BY_NAME[names[0]], []).append(int(length))
+    for s, ls in lengths.items():
+        durations[s] = float(np.median(ls)) / fps
+    return durations
