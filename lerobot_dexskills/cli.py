@@ -82,6 +82,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--root", required=True, help="local folder to download into")
     p.set_defaults(func=_pull)
 
+    p = sub.add_parser("train", help="lerobot-train with the dataset held in memory (same flags, same outputs)",
+                       description="Runs LeRobot's training loop (all lerobot-train flags, e.g. --policy.type=dexskills "
+                       "--dataset.repo_id=... --dataset.root=...) with the training dataset served from memory.")
+
     for name, func, text in (
         ("segment", _segment, "segment recordings: predictions.parquet, timelines, confusion matrix, t-SNE"),
         ("evaluate", _evaluate, "score segmentation against ground truth: metrics.json (the authors' protocol)"),
@@ -98,6 +102,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if argv[:1] == ["train"] and not {"-h", "--help"} & set(argv[1:2]):
+        from lerobot_dexskills.training import main as train_main
+
+        train_main(argv[1:])  # lerobot-train's own parser reads the flags
+        return 0
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)

@@ -179,8 +179,10 @@ class DexSkillsPolicy(PreTrainedPolicy):
             needed = cfg.observation_delta_indices
         else:
             target = x
-        pad = batch.get(f"{cfg.segmenter_keys[0]}_is_pad")
-        valid = torch.ones(x.shape[0], dtype=torch.bool, device=x.device) if pad is None else ~pad[:, [pos[d] for d in needed]].any(-1)
+        valid = torch.ones(x.shape[0], dtype=torch.bool, device=x.device)
+        for key in cfg.segmenter_keys:
+            if (pad := batch.get(f"{key}_is_pad")) is not None:
+                valid &= ~pad[:, [pos[d] for d in needed]].any(-1)
         return x, target, valid
 
     def _bank_obs(self, batch: dict) -> Tensor:

@@ -12,8 +12,11 @@ all distinct). `lerobot-record`'s feature builder (`hw_to_dataset_features`) fol
 float into a single `observation.state`; `release_dataset_features` splits that back
 into the release's two vectors before the dataset is created:
 
+    pipeline = make_release_observation_processor()
     features = release_dataset_features(aggregate_pipeline_dataset_features(
         pipeline, create_initial_features(observation=robot.observation_features)))
+
+and pass `pipeline` as `robot_observation_processor` to LeRobot's `record` / `record_loop`.
 """
 
 from __future__ import annotations
@@ -23,7 +26,8 @@ from typing import Any
 
 import numpy as np
 from lerobot.configs import PipelineFeatureType, PolicyFeature
-from lerobot.processor import ObservationProcessorStep, ProcessorStepRegistry
+from lerobot.processor import ObservationProcessorStep, ProcessorStepRegistry, RobotProcessorPipeline
+from lerobot.processor.converters import observation_to_transition, transition_to_observation
 from lerobot.utils.constants import OBS_STATE
 
 from lerobot_dexskills.features import Convention, HapticFeatureExtractor
@@ -90,3 +94,11 @@ def release_dataset_features(dataset_features: dict[str, dict]) -> dict[str, dic
                          "ReleaseObservationProcessorStep (is the step in the robot observation pipeline?)")  # fmt: skip
     vector = lambda names: {"dtype": "float32", "shape": (len(names),), "names": list(names)}  # noqa: E731
     return dataset_features | {OBS_STATE: vector(STATE_NAMES), OBS_HAPTIC: vector(FEATURE_NAMES)}
+
+
+def make_release_observation_processor(convention: Convention = "release") -> RobotProcessorPipeline:
+    """The robot observation pipeline for recording in the release's layout (LeRobot's
+    default one, `make_default_robot_observation_processor`, with this step)."""
+    return RobotProcessorPipeline(steps=[ReleaseObservationProcessorStep(convention)],
+                                  to_transition=observation_to_transition, to_output=transition_to_observation,
+                                  name="dexskills_robot_observation_processor")  # fmt: skip

@@ -1,0 +1,80 @@
+"""`dexskills train`: LeRobot's own training loop (`lerobot-train`, same flags, same outputs) fed
+from memory.
+
+LeRobot's loader assembles every item from the Arrow table row by row (a few hundred windows
+per second on 2 CPU cores), which starves a small haptic model. `InMemoryDataset` holds the
+dataset's columns as tensors and precomputes the delta-timestamp indices, then serves exactly
+the items `LeRobotDataset.__getitem__` would (the test suite checks item equality); everything
+else (sampler, policy, processors, optimiser, checkpoints, logging) is `lerobot-train`'s.
+Only datasets without cameras fit this path; others should use `lerobot-train` directly.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Any
+
+import numpy as np
+import torch
+
+from lerobot.datasets import LeRobotDataset
+from lerobot.datasets.feature_utils import get_delta_indices
+
+
+class InMemoryDataset(torch.utils.data.Dataset):
+    """A `LeRobotDataset`'s items, served from tensors; other attributes pass through to it."""
+
+    def __init__(self, dataset: LeRobotDataset) -> None:
+        if dataset.meta.video_keys or dataset.meta.image_keys:
+            raise ValueError("InMemoryDataset serves tabular datasets only; this one has cameras (use lerobot-train)")
+        self.dataset = dataset
+        hf = dataset.hf_dataset.with_format("torch")
+        self.columns = {k: hf[k][:] for k in hf.column_names}  # whole columns as tensors
+        self.tasks = list(dataset.meta.tasks.index)
+        absolute = self.columns["index"].numpy()
+        to_relative = np.full(absolute.max() + 1, -1, dtype=np.int64)
+        to_relative[absolute] = np.arange(len(absolute))
+        episodes = dataset.meta.episodes
+        ep = self.columns["episode_index"].numpy()
+        start = np.asarray(episodes["dataset_from_index"])[ep]
+        end = np.asarray(episodes["dataset_to_index"])[ep]
+        self.query: dict[str, torch.Tensor] = {}
+        self.padding: dict[str, torch.Tensor] = {}
+        deltas_of = get_delta_indices(dataset.delta_timestamps, dataset.meta.fps) if dataset.delta_timestamps else {}
+        for key, deltas in deltas_of.items():
+            wanted = absolute[:, None] + np.asarray(deltas)[None]
+            clamped = np.clip(wanted, start[:, None], end[:, None] - 1)
+            self.query[key] = torch.from_numpy(to_relative[clamped])
+            self.padding[f"{key}_is_pad"] = torch.from_numpy((wanted != clamped))
+
+    def __len__(self) -> int:
+        return len(self.dataset)
+
+    def __getitem__(self, idx: int) -> dict[str, Any]:
+        item = {k: (col[self.query[k][idx]] if k in self.query else col[idx]) for k, col in self.columns.items()}
+        item.update({k: pad[idx] for k, pad in self.padding.items()})
+        item["task"] = self.tasks[int(item["task_index"])]
+        return item
+
+    def __getattr__(self, name: str) -> Any:  # meta, episodes, num_frames, ... of the wrapped dataset
+        if name == "dataset":
+            raise AttributeError(name)
+        return getattr(self.dataset, name)
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Run `lerobot-train` with `argv` (its own flags), the training dataset held in memory."""
+    import lerobot.scripts.lerobot_train as lerobot_train
+
+    make_datasets = lerobot_train.make_train_eval_datasets
+
+    def in_memory(cfg):
+        train, evaluation = make_datasets(cfg)
+        return InMemoryDataset(train), evaluation
+
+    lerobot_train.make_train_eval_datasets = in_memory
+    sys.argv = ["dexskills train", *(sys.argv[1:] if argv is None else argv)]
+    try:
+        lerobot_train.main()
+    finally:
+        lerobot_train.make_train_eval_datasets = make_datasets

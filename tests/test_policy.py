@@ -1,0 +1,173 @@
+"""The dexskills policy in-process: config, forward, acting, normalisation guard, bad input."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from lerobot.configs.types import FeatureType, PolicyFeature
+
+from lerobot_dexskills.policies.dexskills.configuration_dexskills import DexSkillsConfig
+from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy
+from lerobot_dexskills.policies.dexskills.processor_dexskills import floor_std, make_dexskills_pre_post_processors
+from lerobot_dexskills.skills import skill
+
+TINY = {"encoder_dims": (32, 32), "latent_dim": 16, "label_decoder_dims": (16,), "skill_bank_hidden_dims": (16,)}
+
+
+def tiny_config(**kw) -> DexSkillsConfig:
+    cfg = DexSkillsConfig(device="cpu", **{**TINY, **kw})
+    cfg.input_features = {"observation.state": PolicyFeature(FeatureType.STATE, (27,)),
+                          "observation.haptic_features": PolicyFeature(FeatureType.STATE, (83,))}
+    cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (9,))}
+    return cfg
+
+
+def train_batch(n: int = 8, tasks=("reach",) * 8) -> dict:
+    return {
+        "observation.state": torch.randn(n, 4, 27), "observation.haptic_features": torch.randn(n, 4, 83),
+        "observation.state_is_pad": torch.zeros(n, 4, dtype=torch.bool), "action": torch.randn(n, 9), "task": list(tasks),
+    }
+
+
+def frame(n: int = 2) -> dict:
+    return {"observation.state": torch.randn(n, 27), "observation.haptic_features": torch.randn(n, 83)}
+
+
+def test_config_derives_window_indices_and_validates():
+    cfg = DexSkillsConfig()
+    assert cfg.input_indices == [-4, -2, 0] and cfg.target_indices == [-2, 0, 2]
+    assert cfg.observation_delta_indices == [-4, -2, 0, 2] and cfg.smoothing_window == 30
+    assert DexSkillsConfig(fps=10).observation_delta_indices == [-2, -1, 0, 1]
+    for bad, match in [({"variant": "magic"}, "variant must be one of"), ({"mode": "dream"}, "mode must be"),
+                       ({"plan": "reach,fly"}, "unknown skill name"), ({"window_offsets_s": (-0.125, 0.0)}, "whole number of frames")]:
+        with pytest.raises(ValueError, match=match):
+            DexSkillsConfig(**bad)
+
+
+def test_fps_is_checked_against_the_dataset():
+    class Meta:
+        fps = 30
+        episodes = None
+
+    with pytest.raises(ValueError, match="30 fps"):
+        DexSkillsPolicy(tiny_config(), dataset_meta=Meta())
+
+
+@pytest.mark.parametrize("variant", ["dexskills", "pretrained_ae", "feature_recovery", "feature_encoder", "raw_haptic", "calculated_features"])
+def test_every_variant_trains_and_logs_its_parts(variant):
+    torch.manual_seed(0)
+    policy = DexSkillsPolicy(tiny_config(variant=variant, pretrain_steps=2, dropout=0.0, input_noise_std=0.0))
+    opt = torch.optim.Adam(policy.parameters(), lr=1e-2)
+    batch = train_batch(tasks=["reach", "grasp"] * 4)
+    losses = []
+    for _ in range(6):
+        loss, stats = policy(batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+        losses.append(loss.item())
+    assert {"segmenter_loss", "classification_loss", "skill_bank_loss"} <= set(stats)
+    assert ("reconstruction_loss" in stats) == (variant not in ("feature_encoder", "pretrained_ae"))  # stage 2 by now
+    first = 2 if variant == "pretrained_ae" else 0  # its loss changes from MSE to CE at step 2
+    assert int(policy.train_step) == 6 and losses[-1] < losses[first]
+
+
+def test_pretrained_ae_stages_train_disjoint_parts():
+    policy = DexSkillsPolicy(tiny_config(variant="pretrained_ae", pretrain_steps=1))
+    batch = train_batch()
+    loss, stats = policy(batch)  # stage 1: autoencoder only
+    loss.backward()
+    assert "reconstruction_loss" in stats
+    assert all(p.grad is None for p in policy.segmenter.label_decoder_parameters())
+    policy.zero_grad(set_to_none=True)
+    loss, _ = policy(batch)  # stage 2: label decoder on the frozen encoder
+    loss.backward()
+    assert all(p.grad is None for p in policy.segmenter.autoencoder_parameters())
+    assert any(p.grad is not None for p in policy.segmenter.label_decoder_parameters())
+
+
+def test_training_needs_skill_labels():
+    policy = DexSkillsPolicy(tiny_config())
+    with pytest.raises(ValueError, match="each frame's task must be a skill name"):
+        policy(train_batch(tasks=["LH_1: task A (sponge): reach,flip"] * 8))
+    batch = train_batch()
+    del batch["task"]
+    with pytest.raises(ValueError, match="need each frame's `task`"):
+        policy(batch)
+
+
+def test_padded_windows_are_left_out_of_the_segmenter_loss():
+    policy = DexSkillsPolicy(tiny_config(dropout=0.0, input_noise_std=0.0)).eval()
+    batch = train_batch()
+    clean, _ = policy(batch)
+    batch["observation.state_is_pad"][0, 0] = True
+    batch["observation.state"][0] += 1000
+    batch["observation.haptic_features"][0] += 1000
+    padded, stats = policy(batch)
+    assert np.isfinite(stats["segmenter_loss"]) and stats["segmenter_loss"] < 100
+
+
+def test_plan_mode_follows_the_sequence_with_operator_and_auto_transitions():
+    policy = DexSkillsPolicy(tiny_config(plan="reach,grasp,lift_with_grasp", transition="operator")).eval()
+    obs = frame(3)
+    action = policy.select_action(obs)
+    assert action.shape == (3, 9)
+    assert [c.name for c in policy.current_skill] == ["reach"] * 3
+    policy.next_skill(rows=[1])
+    policy.select_action(obs)
+    assert [c.name for c in policy.current_skill] == ["reach", "grasp", "reach"]
+    policy.reset()
+    policy.select_action(obs)
+    assert [c.name for c in policy.current_skill] == ["reach"] * 3
+
+    auto = DexSkillsPolicy(tiny_config(plan="reach,grasp", transition="auto", max_skill_fraction=1.0)).eval()
+    auto.skill_duration_s[skill("reach").index] = 0.5  # 10 frames at 20 fps
+    names = []
+    for _ in range(15):
+        auto.select_action(frame(1))
+        names.append(auto.current_skill[0].name)
+    assert names[:9] == ["reach"] * 9 and names[-1] == "grasp"
+
+
+def test_plan_from_the_task_string_and_recognise_mode():
+    policy = DexSkillsPolicy(tiny_config(transition="operator")).eval()
+    obs = frame(2) | {"task": ["reach,flip", "pour"]}
+    policy.select_action(obs)
+    assert [c.name for c in policy.current_skill] == ["reach", "pour"]
+    with pytest.raises(ValueError, match="plan mode needs a skill sequence"):
+        DexSkillsPolicy(tiny_config()).eval().select_action(frame(1))
+
+    rec = DexSkillsPolicy(tiny_config(mode="recognise")).eval()
+    for _ in range(5):
+        rec.select_action(frame(2))
+    assert len(rec.current_skill) == 2 and all(0 <= c.confidence <= 1 for c in rec.current_skill)
+    assert rec._history.shape[1] == 5  # t-4 ... t kept per row
+
+
+def test_bad_observations_are_refused_or_held_safely():
+    policy = DexSkillsPolicy(tiny_config(plan="reach")).eval()
+    with pytest.raises(ValueError, match="missing 'observation.haptic_features'"):
+        policy.select_action({"observation.state": torch.randn(1, 27)})
+    with pytest.raises(ValueError, match=r"observation.state must be \[B, 27\]"):
+        policy.select_action({"observation.state": torch.randn(1, 26), "observation.haptic_features": torch.randn(1, 83)})
+    good = frame(2)
+    first = policy.select_action(good)
+    bad = {k: v.clone() for k, v in good.items()}
+    bad["observation.state"][1, 3] = float("nan")
+    second = policy.select_action(bad)
+    assert torch.isfinite(second).all()
+    torch.testing.assert_close(second[1], first[1])  # row 1 holds its last safe action
+    assert policy.faults == 1
+
+
+def test_zero_variance_dims_stay_finite_after_normalisation():
+    stats = {"observation.state": {"mean": torch.zeros(27), "std": torch.ones(27)}, "action": {"mean": torch.zeros(9), "std": torch.ones(9)},
+             "observation.haptic_features": {"mean": torch.zeros(83), "std": torch.ones(83)}}
+    stats["observation.state"]["std"][12] = 0.0
+    stats["observation.haptic_features"]["std"][12:15] = 0.0
+    assert floor_std(stats, 0.01)["observation.state"]["std"][12] == pytest.approx(0.01)
+    pre, _ = make_dexskills_pre_post_processors(tiny_config(), stats)
+    obs = {"observation.state": torch.full((1, 27), 0.5), "observation.haptic_features": torch.full((1, 83), 0.5)}
+    out = pre(obs)
+    assert out["observation.state"].abs().max() <= 50 and out["observation.haptic_features"].abs().max() <= 50
