@@ -1,0 +1,92 @@
+"""The real LeRobot training loop on the converted release, tiny budgets: fresh, fine-tune, resume;
+checkpoints reload bit-exactly; segment and evaluate write what they promise."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+import torch
+from safetensors.torch import load_file
+
+from lerobot_dexskills.cli import main
+from lerobot_dexskills.segmentation import load_policy
+
+BIN = Path(sys.executable).parent
+TINY = ["--policy.encoder_dims=[32,32]", "--policy.latent_dim=16", "--policy.label_decoder_dims=[16]", "--policy.skill_bank_hidden_dims=[16]"]
+
+
+def train(cmd: str, output: Path, *extra: str, steps: int = 6) -> str:
+    args = [str(BIN / cmd), *(["train"] if cmd == "dexskills" else []), f"--output_dir={output}", f"--steps={steps}", "--batch_size=32",
+            "--num_workers=0", "--log_freq=2", f"--save_freq={steps}", "--wandb.enable=false", "--policy.push_to_hub=false", *extra]
+    run = subprocess.run(args, capture_output=True, text=True, timeout=600, env={**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"})
+    assert run.returncode == 0, run.stderr[-3000:]
+    return run.stdout + run.stderr
+
+
+@pytest.fixture(scope="module")
+def trained(converted, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("train") / "run"
+    log = train("lerobot-train", out, "--policy.type=dexskills", "--policy.device=cpu", "--dataset.repo_id=local/dexskills_primitives",
+                f"--dataset.root={converted.output / 'primitives'}", *TINY)
+    assert "classification_loss" in log and "skill_bank_loss" in log  # labels reached forward
+    return out
+
+
+def test_checkpoint_is_lerobots_and_reloads_bit_exactly(trained):
+    ckpt = trained / "checkpoints" / "last" / "pretrained_model"
+    for name in ("config.json", "model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json", "train_config.json"):
+        assert (ckpt / name).is_file(), name
+    assert json.loads((ckpt / "config.json").read_text())["type"] == "dexskills"
+    policy, _ = load_policy(ckpt)
+    saved = load_file(ckpt / "model.safetensors")
+    state = policy.state_dict()
+    assert set(saved) == set(state)
+    assert all(torch.equal(saved[k], state[k]) for k in saved)
+    assert int(policy.train_step) == 6 and policy.skill_duration_s.min() > 0.3
+
+
+def test_fine_tune_and_resume_from_a_checkpoint(trained, converted, tmp_path):
+    ckpt = trained / "checkpoints" / "last" / "pretrained_model"
+    log = train("dexskills", tmp_path / "finetune", f"--policy.path={ckpt}", "--dataset.repo_id=local/dexskills_primitives",
+                f"--dataset.root={converted.output / 'primitives'}", steps=2)
+    assert "classification_loss" in log
+    resumed = train("lerobot-train", trained, "--resume=true", f"--config_path={ckpt / 'train_config.json'}", steps=8)
+    assert "classification_loss" in resumed
+    policy, _ = load_policy(trained / "checkpoints" / "last" / "pretrained_model")
+    assert int(policy.train_step) == 8  # the stage counter survives checkpoints
+
+
+def test_training_on_an_unlabelled_dataset_fails_clearly(converted, tmp_path):
+    args = [str(BIN / "lerobot-train"), "--policy.type=dexskills", "--policy.device=cpu", "--dataset.repo_id=local/dexskills_long_horizon",
+            f"--dataset.root={converted.output / 'long_horizon'}", f"--output_dir={tmp_path / 'x'}", "--steps=2", "--batch_size=8",
+            "--num_workers=0", "--wandb.enable=false", "--policy.push_to_hub=false", *TINY]
+    run = subprocess.run(args, capture_output=True, text=True, timeout=600, env={**os.environ, "HF_HUB_OFFLINE": "1"})
+    assert run.returncode != 0 and "each frame's task must be a skill name" in run.stderr
+
+
+def test_segment_and_evaluate_write_predictions_pictures_and_metrics(trained, converted, tmp_path, capsys):
+    ckpt = trained / "checkpoints" / "last" / "pretrained_model"
+    lh = converted.output / "long_horizon"
+    assert main(["segment", "--policy", str(ckpt), "--dataset", str(lh), "--episodes", "LH_4,LH_9", "--output", str(tmp_path / "seg")]) == 0
+    df = pd.read_parquet(tmp_path / "seg" / "predictions.parquet")
+    assert list(df.columns) == ["episode", "frame_index", "skill_true", "skill_pred", "prob"]
+    assert set(df["episode"]) == {"LH_4", "LH_9"} and len(df) == 378 + 221
+    assert len(df["prob"].iloc[0]) == 20 and abs(sum(df["prob"].iloc[0]) - 1) < 1e-4
+    assert (df["skill_true"] >= -1).all() and df["skill_pred"].between(0, 19).all()
+    for name in ("timeline_LH_4.png", "timeline_LH_9.png", "confusion_matrix.png", "tsne.png"):
+        assert (tmp_path / "seg" / name).stat().st_size > 5000, name
+
+    assert main(["evaluate", "--policy", str(ckpt), "--dataset", str(lh), "--output", str(tmp_path / "ev")]) == 0
+    metrics = json.loads((tmp_path / "ev" / "metrics.json").read_text())
+    keys = {"accuracy", "precision", "recall", "f1", "mean_iou", "edit", "f1@10", "f1@25", "f1@50"}
+    assert set(metrics["pooled"]) == keys and set(metrics["per_episode"]) == set(converted.recordings)
+    assert all(0 <= metrics["pooled"][k] <= 1 for k in keys - {"edit"}) and 0 <= metrics["pooled"]["edit"] <= 100
+
+    assert main(["evaluate", "--policy", str(tmp_path), "--dataset", str(lh), "--output", str(tmp_path / "ev2")]) == 2
+    assert "no config.json" in capsys.readouterr().err
