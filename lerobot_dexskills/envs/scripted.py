@@ -1,39 +1,56 @@
-"""Grasp geometry and a scripted reference controller for the `dexskills_sim` tasks.
+"""Grasp geometry and scripted reference controllers for the `dexskills_sim` tasks.
 
 The hand grasps palm down: flange horizontal, fingers pointing along +x (away from the
 robot), palm facing the table. In the palm frame, fingers flex towards +x (down in the
-world) and the thumb opposes them along the palm z axis, so an object is grasped with
-its centre at `GRASP_POINT` (palm frame). Tasks use this geometry for their starting
-conditions and success checks; `ScriptedController` uses it to act. The controller is
-the reference the tests hold the env to (it must succeed, doing nothing must fail), and
-`lerobot_dexskills.envs.scripted_policy` wraps it as a LeRobot policy for `lerobot-eval`.
+world) and the thumb opposes them along the palm z axis (world x). Tasks lay objects with
+their long side facing the robot, so the hand closes across the narrow side (8.5 cm for
+the sponge) with the three fingers spread along the length, as a real Allegro grasp of
+a sponge does. The object centre sits at `GRASP_POINT` (palm frame) at grasp time. Tasks
+use this geometry for their starting conditions and success checks; the controllers use
+it to act. Each controller is the reference its task is held to (it must succeed, doing
+nothing must fail); `envs.modeling_scripted_grasp` wraps `GraspController` as a LeRobot
+policy for `lerobot-eval`.
 """
 
 from __future__ import annotations
 
+import abc
+
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from lerobot_dexskills.layout import STATE_CONTACT, STATE_EE_POS
+from lerobot_dexskills.sim.robot_description import PALM_OFFSET
+from lerobot_dexskills.sim.scene import BOTTLE, POUR_TARGET
 
 # Flange orientation of the palm-down grasp: columns are the palm x, y, z axes in the world.
 PALM_DOWN = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
 # Fingers pointing down (the UR5 home orientation), for touching and wiping from above.
 FINGERS_DOWN = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
-GRASP_POINT = np.array([0.07, 0.0, 0.05])  # object centre in the palm frame at grasp (m)
+# Object centre in the palm frame at grasp (m): 7.2 cm below the palm, so every finger
+# link clears the top of a 4.5 cm tall object by 7 mm, and centred between the preshape's
+# fingertips and thumb tip along the palm z axis.
+GRASP_POINT = np.array([0.072, 0.0, 0.033])
 PREGRASP_LIFT = 0.05  # the pre-grasp flange pose is this far above the grasp pose (m)
-# Hand joint preshape (16,), solved by IK: fingertips 7 cm below the palm and 11 cm out
-# along it, the thumb rotated under the palm 2.5 cm behind its base: a 13.6 cm wide opening.
-PRESHAPE = np.array([-0.057, 0.629, 0.0, 0.0, 0.0, 0.629, 0.0, 0.0, 0.057, 0.629, 0.0, 0.0,
-                     1.396, -0.03, 0.157, 1.635])  # fmt: skip
-CLOSE_STEP = 0.006  # fingertip travel per step while closing (m)
-SQUEEZE_STEPS = 8  # closing steps kept after all four fingertips report contact
+# Hand joint preshape (16,), optimised on the URDF's collision boxes: fingers hooked
+# (fingertips 7.2 cm below the palm, 10.1 cm out along it), thumb under the palm at
+# -3.1 cm and kept 0.25 rad inside its joint limits so it can still close: a 13.2 cm
+# opening between fingertip centres, 1.5 cm clearance each side of an 8.5 cm object.
+PRESHAPE = np.array([-0.057, 0.375, 0.397, 0.496, 0.0, 0.375, 0.397, 0.496, 0.057, 0.375, 0.397, 0.496,
+                     1.396, 0.913, 0.488, 1.469])  # fmt: skip
+CLOSE_STEP = 0.005  # fingertip travel per step towards the object until it touches (m)
+SQUEEZE_STEP = 0.003  # fingertip travel per step into the object once all four touch (m)
+SQUEEZE_STEPS = 4  # squeezing steps: sets the grip force the position-controlled hand holds
 LIFT_STEP = 0.01  # flange rise per step while lifting (m)
+WIPE_STEP = 0.008  # flange travel per step along +x while wiping (m)
+WIPE_PRESS = 0.002  # flange descent per step while no fingertip touches (m)
+TILT_STEP = 0.08  # bottle tilt per step while pouring (rad)
+POUR_TILT = 2.1  # total tilt (rad): past horizontal so the spheres roll out of the mouth
+POUR_MOUTH_HEIGHT = 0.2  # height of the bottle mouth over the target while pouring (m)
 
 
 def grasp_flange_pos(object_pos: np.ndarray) -> np.ndarray:
     """Flange position that puts `object_pos` at `GRASP_POINT` of the palm-down hand."""
-    from lerobot_dexskills.sim.robot_description import PALM_OFFSET
-
     palm = object_pos - PALM_DOWN @ GRASP_POINT
     return palm - PALM_DOWN[:, 2] * PALM_OFFSET
 
@@ -43,17 +60,19 @@ def pregrasp_flange_pos(object_pos: np.ndarray) -> np.ndarray:
     return grasp_flange_pos(object_pos) + np.array([0.0, 0.0, PREGRASP_LIFT])
 
 
-class ScriptedController:
-    """Phase machine: reach the pre-grasp pose, descend, close until all four contacts,
-    squeeze, lift. Acts on the env's observation (state 27 and the object's pose)."""
+class ScriptedController(abc.ABC):
+    """A phase machine acting on the env's observation: `agent_pos` (27) and
+    `environment_state` (the task object's position and (x, y, z, w) quaternion)."""
+
+    first_phase: str
 
     def __init__(self, max_ee_step_m: float = 0.02):
         self.max_step = max_ee_step_m
         self.reset()
 
     def reset(self) -> None:
-        self.phase = "reach"
-        self.squeeze = 0
+        """Start a new episode."""
+        self.phase = self.first_phase
 
     def _toward(self, ee_pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """Half the remaining distance, capped: the arm lags its target by about a step."""
@@ -61,31 +80,99 @@ class ScriptedController:
         norm = np.linalg.norm(step)
         return step if norm <= self.max_step else step * (self.max_step / norm)
 
-    def act(self, state: np.ndarray, object_pos: np.ndarray) -> np.ndarray:
+    def _move(self, action: np.ndarray, ee_pos: np.ndarray, goal: np.ndarray, tol: float, then: str) -> None:
+        """Write the flange step towards `goal`; go to phase `then` once within `tol` (m)."""
+        action[:3] = self._toward(ee_pos, goal)
+        if np.linalg.norm(goal - ee_pos) < tol:
+            self.phase = then
+
+    def act(self, state: np.ndarray, object_pose: np.ndarray) -> np.ndarray:
         """The 18-d action (ΔEE 6, ΔFingertip 4x3 in the palm frame) for one step."""
         action = np.zeros(18)
-        ee_pos, contact = state[STATE_EE_POS], state[STATE_CONTACT]
+        self._act(action, state[STATE_EE_POS], state[STATE_CONTACT] > 0.5, np.asarray(object_pose, dtype=float))
+        return action
+
+    @abc.abstractmethod
+    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, object_pose: np.ndarray) -> None:
+        """Fill `action` (zeros: hold still) for the current phase."""
+
+
+class ReachController(ScriptedController):
+    """`reach`: move the flange to the pre-grasp pose above the object, then hold."""
+
+    first_phase = "reach"
+
+    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, object_pose: np.ndarray) -> None:
         if self.phase == "reach":
-            goal = pregrasp_flange_pos(object_pos)
-            action[:3] = self._toward(ee_pos, goal)
-            if np.linalg.norm(goal - ee_pos) < 0.01:
-                self.phase = "descend"
+            self._move(action, ee_pos, pregrasp_flange_pos(object_pose[:3]), 0.01, then="descend")
+
+
+class GraspController(ReachController):
+    """`grasp` / `lift_with_grasp`: reach, descend around the object, close each fingertip
+    until it touches, squeeze a fixed depth, lift holding that grip (targets fixed)."""
+
+    def reset(self) -> None:
+        super().reset()
+        self.squeeze = 0
+
+    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, object_pose: np.ndarray) -> None:
+        if self.phase == "reach":
+            super()._act(action, ee_pos, contact, object_pose)
         elif self.phase == "descend":
-            goal = grasp_flange_pos(object_pos)
-            action[:3] = self._toward(ee_pos, goal)
-            if np.linalg.norm(goal - ee_pos) < 0.006:
-                self.phase = "close"
+            self._move(action, ee_pos, grasp_flange_pos(object_pose[:3]), 0.006, then="close")
         elif self.phase == "close":
-            # Fingers (palm +z side) close towards -z, the thumb towards +z.
+            # Fingers (palm +z side) close towards -z, the thumb (index 3) towards +z.
+            squeezing = contact.all()
+            step = SQUEEZE_STEP if squeezing else CLOSE_STEP
             for i in range(4):
-                if contact[i] < 0.5 or self.squeeze > 0:
-                    action[6 + 3 * i + 2] = CLOSE_STEP if i == 3 else -CLOSE_STEP
-            if contact.min() > 0.5:
-                self.squeeze += 1
+                if squeezing or not contact[i]:
+                    action[6 + 3 * i + 2] = step if i == 3 else -step
+            self.squeeze += int(squeezing)
             if self.squeeze >= SQUEEZE_STEPS:
                 self.phase = "lift"
-        else:  # lift, squeezing lightly to keep the grasp
+        else:
             action[2] = LIFT_STEP
-            for i in range(4):
-                action[6 + 3 * i + 2] = 0.003 if i == 3 else -0.003
-        return action
+
+
+class WipeController(ScriptedController):
+    """`wipe_forth`: from fingertips resting on the sponge, push it forth (+x) along the
+    table, descending a little whenever no fingertip touches so the contact is kept."""
+
+    first_phase = "wipe"
+
+    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, object_pose: np.ndarray) -> None:
+        action[0] = WIPE_STEP
+        if not contact.any():
+            action[2] = -WIPE_PRESS
+
+
+class PourController(ScriptedController):
+    """`pour`: from the bottle held upright, carry its mouth over the target, then tilt it
+    about +y (mouth towards +x) past horizontal, keeping the mouth over the target."""
+
+    first_phase = "carry"
+
+    def reset(self) -> None:
+        super().reset()
+        self.tilt = 0.0
+
+    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, object_pose: np.ndarray) -> None:
+        axis = Rotation.from_quat(object_pose[3:]).as_matrix()[:, 2]
+        mouth = object_pose[:3] + axis * BOTTLE.size[2] / 2
+        goal = np.array([*POUR_TARGET, POUR_MOUTH_HEIGHT])
+        # The bottle is rigid in the hand: a flange step moves the mouth by the same step.
+        action[:3] = self._toward(mouth, goal)
+        if self.phase == "carry" and np.linalg.norm(goal - mouth) < 0.02:
+            self.phase = "tilt"
+        if self.phase == "tilt" and self.tilt < POUR_TILT:
+            action[4] = TILT_STEP
+            self.tilt += TILT_STEP
+
+
+CONTROLLERS: dict[str, type[ScriptedController]] = {
+    "reach": ReachController,
+    "grasp": GraspController,
+    "lift_with_grasp": GraspController,
+    "wipe_forth": WipeController,
+    "pour": PourController,
+}

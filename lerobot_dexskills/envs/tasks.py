@@ -46,7 +46,7 @@ class Task(abc.ABC):
             if name != self.object_name:
                 env.place_object(name, (x, y), yaw=0.0)
         x, y = 0.5 + rng.uniform(-0.05, 0.05), rng.uniform(-0.08, 0.08)
-        env.place_object(self.object_name, (x, y), yaw=rng.uniform(-0.05, 0.05))
+        env.place_object(self.object_name, (x, y), yaw=np.pi / 2 + rng.uniform(-0.05, 0.05))
         env.move_hand(START_FLANGE, scripted.PALM_DOWN, scripted.PRESHAPE)
         self.start_height = env.object_pos(self.object_name)[2]
 

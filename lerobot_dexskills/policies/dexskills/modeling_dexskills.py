@@ -196,8 +196,13 @@ class DexSkillsPolicy(PreTrainedPolicy):
         """Unsmoothed skill probabilities [B, 20] and the label decoder's features (for t-SNE)
         of normalised windowed frames ([B, T, D] at `observation_delta_indices`)."""
         x, _, _ = self._windows(batch)
-        out = self.segmenter(x)
-        return out.logits.softmax(-1), out.label_features
+        logits, label_features = self._classify(x)
+        return logits.softmax(-1), label_features
+
+    def _classify(self, x: Tensor) -> tuple[Tensor, Tensor]:
+        """Skill logits and label features of input windows, skipping the decoder (inference)."""
+        features = self.segmenter.label_trunk(self.segmenter.encode(x))
+        return self.segmenter.label_head(features), features
 
     # -- acting ------------------------------------------------------------------------------
     def reset(self) -> None:
@@ -269,7 +274,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
             self._history = torch.cat([self._history[:, -keep:], frame.unsqueeze(1)], dim=1)
         window = self._window_from_history()
         window = torch.where(torch.isfinite(window), window, torch.zeros_like(window))
-        probs = self.segmenter(window).logits.softmax(-1)
+        probs = self._classify(window)[0].softmax(-1)
         recognised, confidence = self._smoother.update(probs.cpu().numpy())
 
         if cfg.mode == "recognise":

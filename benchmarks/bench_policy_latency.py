@@ -1,0 +1,84 @@
+"""`select_action` latency on one CPU core: dexskills (both modes) beside LeRobot's ACT.
+
+    python benchmarks/bench_policy_latency.py [--calls 10000] [--policy PATH]
+
+Every call gets one new frame (batch 1), as `lerobot-eval` sends them; ACT is state-only
+(`observation.state` + `observation.environment_state`, which it requires without cameras)
+with `n_action_steps=1`, so every call runs its network. Untrained weights time the same as
+trained ones; pass `--policy` to time a checkpoint instead. Prints p50 / p99 / mean in ms.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+import torch
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.policies.act.configuration_act import ACTConfig
+from lerobot.policies.act.modeling_act import ACTPolicy
+
+from lerobot_dexskills.policies.dexskills.configuration_dexskills import DexSkillsConfig
+from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy
+
+STATE = PolicyFeature(FeatureType.STATE, (27,))
+ACTION = PolicyFeature(FeatureType.ACTION, (9,))
+
+
+def dexskills(mode: str, path: str | None) -> DexSkillsPolicy:
+    if path:
+        policy = DexSkillsPolicy.from_pretrained(path)
+        policy.config.mode, policy.config.plan = mode, "reach,grasp,lift_with_grasp"
+        return policy
+    cfg = DexSkillsConfig(device="cpu", mode=mode, plan="reach,grasp,lift_with_grasp")
+    cfg.input_features = {"observation.state": STATE, "observation.haptic_features": PolicyFeature(FeatureType.STATE, (83,))}
+    cfg.output_features = {"action": ACTION}
+    return DexSkillsPolicy(cfg)
+
+
+def act() -> ACTPolicy:
+    cfg = ACTConfig(device="cpu", n_action_steps=1)
+    cfg.input_features = {"observation.state": STATE, "observation.environment_state": PolicyFeature(FeatureType.ENV, (83,))}
+    cfg.output_features = {"action": ACTION}
+    return ACTPolicy(cfg)
+
+
+def time_calls(policy, frames: list[dict], calls: int) -> np.ndarray:
+    policy.eval()
+    policy.reset()
+    for f in frames[:100]:  # warm-up
+        policy.select_action(f)
+    policy.reset()
+    out = np.empty(calls)
+    with torch.inference_mode():
+        for i in range(calls):
+            f = frames[i % len(frames)]
+            t = time.perf_counter()
+            policy.select_action(f)
+            out[i] = time.perf_counter() - t
+    return out * 1e3
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--calls", type=int, default=10_000)
+    parser.add_argument("--policy", help="a saved dexskills policy to time instead of untrained weights")
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    torch.manual_seed(0)
+    frames = [{"observation.state": torch.randn(1, 27), "observation.haptic_features": torch.randn(1, 83)} for _ in range(512)]
+    act_frames = [{"observation.state": f["observation.state"], "observation.environment_state": f["observation.haptic_features"]} for f in frames]
+    rows = [
+        ("dexskills plan (auto transitions)", time_calls(dexskills("plan", args.policy), frames, args.calls)),
+        ("dexskills recognise", time_calls(dexskills("recognise", args.policy), frames, args.calls)),
+        ("ACT state-only, n_action_steps=1", time_calls(act(), act_frames, args.calls)),
+    ]
+    print(f"select_action latency, 1 CPU thread, batch 1, {args.calls} calls (target: dexskills p99 <= 2 ms)\n")
+    print(f"| policy | p50 ms | p99 ms | mean ms |\n|---|---|---|---|")
+    for name, ms in rows:
+        print(f"| {name} | {np.percentile(ms, 50):.3f} | {np.percentile(ms, 99):.3f} | {ms.mean():.3f} |")
+
+
+if __name__ == "__main__":
+    main()

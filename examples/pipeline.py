@@ -1,0 +1,81 @@
+"""The main job end to end: release -> LeRobot datasets -> trained DexSkills -> segmented recordings.
+
+    python examples/pipeline.py --raw-dir ../shared/dexskills --output outputs [--epochs N]
+
+1. `dexskills convert`: OUTPUT/converted/{primitives,long_horizon}
+2. `dexskills train` (LeRobot's training loop, dataset in memory) on the primitives only:
+   OUTPUT/train/checkpoints/last/pretrained_model
+3. `dexskills segment` + `dexskills evaluate` on the long-horizon recordings, which training
+   never sees: OUTPUT/segmentation/{predictions.parquet, metrics.json, *.png}
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shutil
+import time
+from pathlib import Path
+
+from lerobot_dexskills.cli import main as dexskills
+
+RECOMMENDED_EPOCHS = 12
+BATCH_SIZE = 256
+
+
+def train_args(primitives: Path, output: Path, epochs: int, num_frames: int, extra: tuple[str, ...] = ()) -> list[str]:
+    """`dexskills train` flags for `epochs` passes over the primitives (the recommended command)."""
+    steps = math.ceil(epochs * num_frames / BATCH_SIZE)
+    return [
+        "train", "--policy.type=dexskills", "--policy.device=cpu", "--policy.push_to_hub=false",
+        "--dataset.repo_id=local/dexskills_primitives", f"--dataset.root={primitives}",
+        f"--output_dir={output}", f"--steps={steps}", f"--batch_size={BATCH_SIZE}", "--num_workers=0",
+        f"--policy.scheduler_decay_steps={steps}", f"--save_freq={steps}", "--log_freq=50", "--wandb.enable=false", *extra,
+    ]
+
+
+def step(*argv: str) -> None:
+    """Run one `dexskills` command; stop the pipeline with its exit code if it fails."""
+    if rc := dexskills(list(argv)):
+        raise SystemExit(rc)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--raw-dir", required=True, help="the DexSkills release folder")
+    parser.add_argument("--output", default="outputs", help="where everything is written")
+    parser.add_argument("--epochs", type=int, default=RECOMMENDED_EPOCHS, help="training budget in passes over the primitives")
+    args = parser.parse_args()
+    out = Path(args.output)
+    timings = {}
+
+    t = time.perf_counter()
+    step("convert", "--raw-dir", args.raw_dir, "--output", str(out / "converted"), "--overwrite")
+    timings["convert"] = time.perf_counter() - t
+    primitives = out / "converted" / "primitives"
+    num_frames = json.loads((primitives / "meta" / "info.json").read_text())["total_frames"]
+
+    shutil.rmtree(out / "train", ignore_errors=True)
+    t = time.perf_counter()
+    step(*train_args(primitives, out / "train", args.epochs, num_frames))
+    timings["train"] = time.perf_counter() - t
+
+    ckpt = out / "train" / "checkpoints" / "last" / "pretrained_model"
+    lh = out / "converted" / "long_horizon"
+    seg = out / "segmentation"
+    t = time.perf_counter()
+    step("segment", "--policy", str(ckpt), "--dataset", str(lh), "--output", str(seg))
+    step("evaluate", "--policy", str(ckpt), "--dataset", str(lh), "--output", str(seg))
+    timings["segment + evaluate"] = time.perf_counter() - t
+
+    metrics = json.loads((seg / "metrics.json").read_text())
+    print("\n| recording | accuracy | mean IoU | edit | F1@50 |\n|---|---|---|---|---|")
+    for key, m in [*metrics["per_episode"].items(), ("pooled", metrics["pooled"])]:
+        print(f"| {key} | {m['accuracy']:.3f} | {m['mean_iou']:.3f} | {m['edit']:.1f} | {m['f1@50']:.3f} |")
+    print("\n" + "\n".join(f"{k}: {v:.0f} s" for k, v in timings.items()))
+    print(f"policy: {ckpt}\nsegmentation: {seg}")
+
+
+if __name__ == "__main__":
+    main()
