@@ -12,7 +12,7 @@ DEFAULT_DATA = os.environ.get("DEXSKILLS_DATA", "../shared/dexskills")
 
 def _convert(args: argparse.Namespace) -> int:
     from conversions.convert import LONG_HORIZON, PRIMITIVES, convert
-    from conversions.hub import push_dataset
+    from lerobot_dexskills.hub import push_dataset
 
     prefix = args.push_to_hub or "local/dexskills"
     result = convert(Path(args.raw_dir), Path(args.output), repo_prefix=prefix, overwrite=args.overwrite)
@@ -24,14 +24,21 @@ def _convert(args: argparse.Namespace) -> int:
 
 
 def _push(args: argparse.Namespace) -> int:
-    from conversions.hub import push_dataset
+    from lerobot_dexskills.hub import push_dataset
 
     print("pushed", push_dataset(Path(args.root), args.repo_id, private=args.private))
     return 0
 
 
+def _push_policy(args: argparse.Namespace) -> int:
+    from lerobot_dexskills.hub import push_policy
+
+    print("pushed", push_policy(Path(args.path), args.repo_id, private=args.private))
+    return 0
+
+
 def _pull(args: argparse.Namespace) -> int:
-    from conversions.hub import pull_dataset
+    from lerobot_dexskills.hub import pull_dataset
 
     ds = pull_dataset(args.repo_id, Path(args.root))
     print(f"pulled {args.repo_id} into {ds.root}: {ds.meta.total_episodes} episodes, {ds.meta.total_frames} frames")
@@ -76,6 +83,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--repo-id", required=True, help="ORG/NAME on the Hub")
     p.add_argument("--private", action="store_true", default=None, help="create the Hub repository as private")
     p.set_defaults(func=_push)
+
+    p = sub.add_parser("push-policy", help="push a trained dexskills policy to the Hugging Face Hub")
+    p.add_argument("--path", required=True, help="a saved policy, e.g. OUT/checkpoints/last/pretrained_model")
+    p.add_argument("--repo-id", required=True, help="ORG/NAME on the Hub")
+    p.add_argument("--private", action="store_true", default=None, help="create the Hub repository as private")
+    p.set_defaults(func=_push_policy)
 
     p = sub.add_parser("pull", help="download a dataset from the Hugging Face Hub")
     p.add_argument("--repo-id", required=True, help="ORG/NAME on the Hub")

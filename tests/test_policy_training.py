@@ -90,3 +90,41 @@ def test_segment_and_evaluate_write_predictions_pictures_and_metrics(trained, co
 
     assert main(["evaluate", "--policy", str(tmp_path), "--dataset", str(lh), "--output", str(tmp_path / "ev2")]) == 2
     assert "no config.json" in capsys.readouterr().err
+
+
+def test_a_checkpoint_of_another_config_is_refused_clearly(trained, tmp_path):
+    from lerobot.configs.types import FeatureType, PolicyFeature
+    from lerobot.policies.act.configuration_act import ACTConfig
+    from lerobot.policies.act.modeling_act import ACTPolicy
+
+    from lerobot_dexskills.policies.dexskills.configuration_dexskills import DexSkillsConfig
+    from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy
+
+    act_cfg = ACTConfig(device="cpu", dim_model=16, n_heads=2, dim_feedforward=16, n_encoder_layers=1, n_decoder_layers=1, chunk_size=2, n_action_steps=1)
+    act_cfg.input_features = {"observation.state": PolicyFeature(FeatureType.STATE, (27,)), "observation.environment_state": PolicyFeature(FeatureType.ENV, (83,))}
+    act_cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (9,))}
+    ACTPolicy(act_cfg).save_pretrained(tmp_path / "act")
+    with pytest.raises(TypeError, match="another policy's checkpoint"):
+        DexSkillsPolicy.from_pretrained(tmp_path / "act")
+
+    ckpt = trained / "checkpoints" / "last" / "pretrained_model"
+    other = DexSkillsConfig.from_pretrained(ckpt)
+    other.latent_dim = 24
+    with pytest.raises(ValueError, match="does not fit this dexskills config"):
+        DexSkillsPolicy.from_pretrained(ckpt, config=other)
+
+
+def test_policy_card_and_offline_push(trained, monkeypatch, capsys):
+    from huggingface_hub import ModelCard
+
+    ckpt = trained / "checkpoints" / "last" / "pretrained_model"
+    policy, _ = load_policy(ckpt)
+    monkeypatch.setattr(ModelCard, "validate", lambda self, *a, **k: None)  # the Hub's validator is online-only
+    card = str(policy.generate_model_card("local/dexskills_primitives", "dexskills", None, None))
+    assert "dexskills" in card and "## DexSkills" in card and "lift_with_grasp" in card
+    monkeypatch.undo()
+    before = sorted(p.name for p in ckpt.iterdir())
+    assert main(["push-policy", "--path", str(ckpt), "--repo-id", "someone/dexskills"]) == 2
+    err = capsys.readouterr().err
+    assert "could not push the policy" in err and "HF_HUB_OFFLINE" in err and "local checkpoint is intact" in err
+    assert sorted(p.name for p in ckpt.iterdir()) == before

@@ -25,19 +25,24 @@ from lerobot_dexskills.sim.scene import BOTTLE, POUR_TARGET
 
 # Flange orientation of the palm-down grasp: columns are the palm x, y, z axes in the world.
 PALM_DOWN = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+# Side grasp of the upright bottle: palm facing +x, fingers along +y spread down its
+# height, thumb opposing them across its width, the mouth above the hand and free.
+SIDE_GRASP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 # Fingers pointing down (the UR5 home orientation), for touching and wiping from above.
 FINGERS_DOWN = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
 # Object centre in the palm frame at grasp (m): 7.2 cm below the palm, so every finger
 # link clears the top of a 4.5 cm tall object by 7 mm, and centred between the preshape's
 # fingertips and thumb tip along the palm z axis.
-GRASP_POINT = np.array([0.072, 0.0, 0.033])
+GRASP_POINT = np.array([0.072, 0.0, 0.030])
+# The bottle (7 cm wide) sits further out: its side clears the preshape's finger links.
+BOTTLE_GRASP_POINT = np.array([0.085, 0.0, 0.030])
 PREGRASP_LIFT = 0.05  # the pre-grasp flange pose is this far above the grasp pose (m)
 # Hand joint preshape (16,), optimised on the URDF's collision boxes: fingers hooked
 # (fingertips 7.2 cm below the palm, 10.1 cm out along it), thumb under the palm at
 # -3.1 cm and kept 0.25 rad inside its joint limits so it can still close: a 13.2 cm
 # opening between fingertip centres, 1.5 cm clearance each side of an 8.5 cm object.
-PRESHAPE = np.array([-0.057, 0.375, 0.397, 0.496, 0.0, 0.375, 0.397, 0.496, 0.057, 0.375, 0.397, 0.496,
-                     1.396, 0.913, 0.488, 1.469])  # fmt: skip
+PRESHAPE = np.array([-0.057, 0.294, 0.602, 0.487, 0.0, 0.294, 0.602, 0.487, 0.057, 0.294, 0.602, 0.487,
+                     1.396, 0.963, 0.544, 1.519])  # fmt: skip
 CLOSE_STEP = 0.005  # fingertip travel per step towards the object until it touches (m)
 SQUEEZE_STEP = 0.003  # fingertip travel per step into the object once all four touch (m)
 SQUEEZE_STEPS = 4  # squeezing steps: sets the grip force the position-controlled hand holds
@@ -49,10 +54,11 @@ POUR_TILT = 2.1  # total tilt (rad): past horizontal so the spheres roll out of 
 POUR_MOUTH_HEIGHT = 0.2  # height of the bottle mouth over the target while pouring (m)
 
 
-def grasp_flange_pos(object_pos: np.ndarray) -> np.ndarray:
-    """Flange position that puts `object_pos` at `GRASP_POINT` of the palm-down hand."""
-    palm = object_pos - PALM_DOWN @ GRASP_POINT
-    return palm - PALM_DOWN[:, 2] * PALM_OFFSET
+def grasp_flange_pos(object_pos: np.ndarray, rot: np.ndarray = PALM_DOWN, point: np.ndarray = GRASP_POINT) -> np.ndarray:
+    """Flange position that puts `object_pos` at `point` (palm frame) of the hand with
+    flange orientation `rot`: by default the palm-down grasp."""
+    palm = object_pos - rot @ point
+    return palm - rot[:, 2] * PALM_OFFSET
 
 
 def pregrasp_flange_pos(object_pos: np.ndarray) -> np.ndarray:

@@ -66,7 +66,7 @@ class Reach(Task):
 class Grasp(Task):
     """Starts at the pre-grasp pose (after Reach); held = all four contacts, object lifted 1 cm."""
 
-    name, object_name = "grasp", SPONGE.name
+    name, object_name = "grasp", PACKAGE.name
 
     def reset(self, env: DexSkillsSimEnv, rng: np.random.Generator) -> None:
         super().reset(env, rng)
@@ -123,7 +123,8 @@ class Pour(Task):
     def reset(self, env: DexSkillsSimEnv, rng: np.random.Generator) -> None:
         super().reset(env, rng)
         hold = np.array([POUR_TARGET[0] - 0.1, POUR_TARGET[1] + rng.uniform(-0.03, 0.03), 0.25])
-        env.move_hand(scripted.grasp_flange_pos(hold), scripted.PALM_DOWN, scripted.PRESHAPE)
+        flange = scripted.grasp_flange_pos(hold, scripted.SIDE_GRASP, scripted.BOTTLE_GRASP_POINT)
+        env.move_hand(flange, scripted.SIDE_GRASP, scripted.PRESHAPE)
         env.hold_bottle(hold)
 
     def is_success(self, env: DexSkillsSimEnv) -> bool:

@@ -71,6 +71,9 @@ class DexSkillsPolicy(PreTrainedPolicy):
     name = "dexskills"
 
     def __init__(self, config: DexSkillsConfig, dataset_meta=None, **kwargs) -> None:
+        if not isinstance(config, DexSkillsConfig):
+            raise TypeError(f"DexSkillsPolicy needs a DexSkillsConfig (type 'dexskills'), got a {type(config).__name__} "
+                            f"(type {getattr(config, 'type', '?')!r}): is this another policy's checkpoint?")
         super().__init__(config)
         config.validate_features()
         if dataset_meta is not None and int(dataset_meta.fps) != config.fps:
@@ -105,6 +108,32 @@ class DexSkillsPolicy(PreTrainedPolicy):
         self.register_buffer("skill_duration_s", _median_durations(dataset_meta, config.fps))
         self.faults = 0
         self.reset()
+
+    @classmethod
+    def _load_as_safetensor(cls, model: "DexSkillsPolicy", model_file: str, map_location: str, strict: bool) -> "DexSkillsPolicy":
+        """Always strict: weights that do not fit the config are an error, never silently left random."""
+        try:
+            return super()._load_as_safetensor(model, model_file, map_location, strict=True)
+        except RuntimeError as exc:
+            detail = next((line.strip() for line in str(exc).splitlines()[1:] if line.strip()), str(exc))
+            raise ValueError(f"{model_file} does not fit this dexskills config ({detail}); "
+                             "load a checkpoint with the config.json saved beside it") from None
+
+    def generate_model_card(self, dataset_repo_id: str, model_type: str, license: str | None, tags: list[str] | None,
+                            cfg=None, dataset_meta=None):
+        """LeRobot's policy card plus what a DexSkills user needs: method, variant, skills, usage."""
+        card = super().generate_model_card(dataset_repo_id, model_type, license, [*(tags or []), "dexskills", "haptic"], cfg, dataset_meta)
+        c = self.config
+        card.text += (
+            f"\n\n## DexSkills\n\nHaptic skill segmentation and per-skill behaviour cloning "
+            f"([DexSkills](https://arxiv.org/abs/2405.03476), via [lerobot-dexskills](https://github.com/ARQ-CRISP/DexSkills)). "
+            f"Segmenter variant `{c.variant}`, window offsets {list(c.window_offsets_s)} s at {c.fps} fps, "
+            f"smoothing {c.smoothing_window_s} s; skill bank of {NUM_SKILLS} MLPs {list(c.skill_bank_hidden_dims)}.\n\n"
+            "Skills (0-based index: name): " + ", ".join(f"{s.index}: `{s.name}`" for s in SKILLS) + ".\n\n"
+            "Segment a recording: `dexskills segment --policy REPO_OR_PATH --dataset ROOT --output DIR`; "
+            "act in plan mode with `--policy.plan=reach,grasp,lift_with_grasp`.\n"
+        )
+        return card
 
     # -- training ----------------------------------------------------------------------------
     def get_optim_params(self) -> dict:

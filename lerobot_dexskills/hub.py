@@ -1,7 +1,7 @@
-"""Push converted datasets to, and pull them from, the Hugging Face Hub through LeRobot.
+"""The Hugging Face Hub, through LeRobot: push/pull converted datasets, push trained policies.
 
-Hub failures (offline mode, no network, no token, no permission) become one clear
-`HubError` naming the dataset; the local dataset is never modified by a push.
+Hub failures (offline mode, no network, no token, no permission) become one clear `HubError`
+naming what was pushed or pulled; local files are never modified by a push.
 """
 
 from __future__ import annotations
@@ -12,7 +12,6 @@ from huggingface_hub.errors import HfHubHTTPError, LocalTokenNotFoundError, Offl
 from lerobot.datasets import LeRobotDataset
 from requests.exceptions import ConnectionError as RequestsConnectionError
 
-from conversions.convert import dataset_card_kwargs
 
 _HUB_ERRORS = (OfflineModeIsEnabled, HfHubHTTPError, LocalTokenNotFoundError, RequestsConnectionError, ConnectionError, TimeoutError)
 
@@ -31,6 +30,8 @@ def _explain(exc: BaseException) -> str:
 
 def push_dataset(root: Path, repo_id: str, *, private: bool | None = None) -> str:
     """Upload the dataset at `root` as `repo_id` (card regenerated from its conversion report)."""
+    from conversions.convert import dataset_card_kwargs
+
     dataset = LeRobotDataset(repo_id, root=root, video_backend="pyav")
     try:
         dataset.push_to_hub(private=private, tags=["dexskills"], **dataset_card_kwargs(Path(root)))
@@ -45,3 +46,23 @@ def pull_dataset(repo_id: str, root: Path) -> LeRobotDataset:
         return LeRobotDataset(repo_id, root=root, video_backend="pyav")
     except _HUB_ERRORS as exc:
         raise HubError(f"could not pull {repo_id} from the Hub into {root}: {_explain(exc)}") from None
+
+
+def push_policy(path: Path, repo_id: str, *, private: bool | None = None) -> str:
+    """Upload a saved dexskills policy (weights, config, train config, processors, card) as `repo_id`."""
+    from lerobot.configs.train import TrainPipelineConfig
+    from lerobot.processor import PolicyProcessorPipeline
+
+    from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy
+
+    path = Path(path)
+    policy = DexSkillsPolicy.from_pretrained(path)
+    policy.config.repo_id, policy.config.private = repo_id, private
+    cfg = TrainPipelineConfig.from_pretrained(path)
+    try:
+        policy.push_model_to_hub(cfg)
+        for name in ("policy_preprocessor", "policy_postprocessor"):
+            PolicyProcessorPipeline.from_pretrained(path, config_filename=f"{name}.json").push_to_hub(repo_id)
+    except _HUB_ERRORS as exc:
+        raise HubError(f"could not push the policy {path} to the Hub as {repo_id}: {_explain(exc)}; the local checkpoint is intact") from None
+    return f"https://huggingface.co/{repo_id}"
