@@ -13,27 +13,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import shutil
 import time
 from pathlib import Path
 
 from lerobot_dexskills.cli import main as dexskills
-
-RECOMMENDED_EPOCHS = 12
-BATCH_SIZE = 256
-
-
-def train_args(primitives: Path, output: Path, epochs: int, num_frames: int, extra: tuple[str, ...] = ()) -> list[str]:
-    """`dexskills train` flags for `epochs` passes over the primitives (the recommended command)."""
-    steps = math.ceil(epochs * num_frames / BATCH_SIZE)
-    return [
-        "train", "--policy.type=dexskills", "--policy.device=cpu", "--policy.push_to_hub=false",
-        "--dataset.repo_id=local/dexskills_primitives", f"--dataset.root={primitives}",
-        f"--output_dir={output}", f"--steps={steps}", f"--batch_size={BATCH_SIZE}", "--num_workers=0",
-        f"--policy.scheduler_decay_steps={steps}", f"--save_freq={steps}", "--log_freq=50", "--wandb.enable=false", *extra,
-    ]
-
+from lerobot_dexskills.training import RECOMMENDED_EPOCHS, recommended_train_args
 
 def step(*argv: str) -> None:
     """Run one `dexskills` command; stop the pipeline with its exit code if it fails."""
@@ -58,7 +43,7 @@ def main() -> None:
 
     shutil.rmtree(out / "train", ignore_errors=True)
     t = time.perf_counter()
-    step(*train_args(primitives, out / "train", args.epochs, num_frames))
+    step("train", *recommended_train_args(primitives, out / "train", num_frames=num_frames, epochs=args.epochs))
     timings["train"] = time.perf_counter() - t
 
     ckpt = out / "train" / "checkpoints" / "last" / "pretrained_model"

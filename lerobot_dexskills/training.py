@@ -11,7 +11,9 @@ Only datasets without cameras fit this path; others should use `lerobot-train` d
 
 from __future__ import annotations
 
+import math
 import sys
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -19,6 +21,23 @@ import torch
 
 from lerobot.datasets import LeRobotDataset
 from lerobot.datasets.feature_utils import get_delta_indices
+
+
+RECOMMENDED_EPOCHS = 12  # passes over the primitives; see the README's "Training speed"
+RECOMMENDED_BATCH_SIZE = 256
+
+
+def recommended_train_args(primitives: Path, output: Path, *, num_frames: int, epochs: int = RECOMMENDED_EPOCHS,
+                           extra: tuple[str, ...] = ()) -> list[str]:
+    """`dexskills train` flags for `epochs` passes over a primitives dataset of `num_frames` frames
+    (the cosine schedule decays over the whole run; one checkpoint at the end)."""
+    steps = math.ceil(epochs * num_frames / RECOMMENDED_BATCH_SIZE)
+    return [
+        "--policy.type=dexskills", "--policy.device=cpu", "--policy.push_to_hub=false",
+        "--dataset.repo_id=local/dexskills_primitives", f"--dataset.root={primitives}",
+        f"--output_dir={output}", f"--steps={steps}", f"--batch_size={RECOMMENDED_BATCH_SIZE}", "--num_workers=0",
+        f"--policy.scheduler_decay_steps={steps}", f"--save_freq={steps}", "--log_freq=50", "--wandb.enable=false", *extra,
+    ]
 
 
 class InMemoryDataset(torch.utils.data.Dataset):

@@ -128,3 +128,19 @@ def test_policy_card_and_offline_push(trained, monkeypatch, capsys):
     err = capsys.readouterr().err
     assert "could not push the policy" in err and "HF_HUB_OFFLINE" in err and "local checkpoint is intact" in err
     assert sorted(p.name for p in ckpt.iterdir()) == before
+
+
+def test_reproduce_table_quick(converted, tmp_path):
+    script = Path(__file__).resolve().parents[1] / "examples" / "reproduce_table.py"
+    run = subprocess.run([sys.executable, str(script), "--primitives", str(converted.output / "primitives"),
+                          "--long-horizon", str(converted.output / "long_horizon"), "--output", str(tmp_path),
+                          "--methods", "feature_encoder,raw_haptic", "--quick"],
+                         capture_output=True, text=True, timeout=900, env={**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"})
+    assert run.returncode == 0, run.stderr[-3000:]
+    for method in ("feature_encoder", "raw_haptic"):
+        assert (tmp_path / method / "pretrained_model" / "model.safetensors").is_file()
+        metrics = json.loads((tmp_path / method / "metrics.json").read_text())
+        assert set(metrics["per_episode"]) == set(converted.recordings) and metrics["pooled_test_recordings"]
+        assert len(pd.read_parquet(tmp_path / method / "predictions.parquet")) == 3490
+    table = (tmp_path / "table.md").read_text()
+    assert "Feature Encoder + LD" in table and "| accuracy | 0.83 / " in table

@@ -146,10 +146,12 @@ class DexSkillsSimEnv(gym.Env):
         mujoco.mj_kinematics(m, d)
         eq = m.equality("bottle_in_hand").id
         palm, bottle = d.body(PALM_LINK), d.body(BOTTLE.name)
-        # Weld data: anchor (3), then body2's pose relative to body1 (pos 3, quat 4).
+        # Weld data: anchor on body2 (3; the compiled default is not zero), then body2's
+        # pose relative to body1 (pos 3, quat 4).
         rel_rot = palm.xmat.reshape(3, 3).T @ bottle.xmat.reshape(3, 3)
         quat = np.zeros(4)
         mujoco.mju_mat2Quat(quat, rel_rot.ravel())
+        m.eq_data[eq, 0:3] = 0.0
         m.eq_data[eq, 3:6] = palm.xmat.reshape(3, 3).T @ (bottle.xpos - palm.xpos)
         m.eq_data[eq, 6:10] = quat
         d.eq_active[eq] = 1

@@ -51,7 +51,7 @@ WIPE_STEP = 0.008  # flange travel per step along +x while wiping (m)
 WIPE_PRESS = 0.002  # flange descent per step while no fingertip touches (m)
 TILT_STEP = 0.08  # bottle tilt per step while pouring (rad)
 POUR_TILT = 2.1  # total tilt (rad): past horizontal so the spheres roll out of the mouth
-POUR_MOUTH_HEIGHT = 0.2  # height of the bottle mouth over the target while pouring (m)
+POUR_MOUTH_HEIGHT = 0.32  # height of the bottle mouth over the target while pouring (m)
 
 
 def grasp_flange_pos(object_pos: np.ndarray, rot: np.ndarray = PALM_DOWN, point: np.ndarray = GRASP_POINT) -> np.ndarray:
