@@ -15,7 +15,7 @@ import time
 import numpy as np
 
 from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
-from lerobot_dexskills.envs.scripted import ScriptedController
+from lerobot_dexskills.envs.scripted import GraspController
 
 STEPS = 200
 REPEATS = 3
@@ -28,9 +28,9 @@ def _episode_rate(env: DexSkillsSimEnv, render: bool) -> float:
 
 def _episodes(env: DexSkillsSimEnv, render: bool) -> float:
     obs, _ = env.reset(seed=0)
-    controller, total, steps = ScriptedController(), 0.0, 0
+    controller, total, steps = GraspController(), 0.0, 0
     while steps < STEPS:
-        action = controller.act(obs["agent_pos"], obs["environment_state"][:3])
+        action = controller.act(obs["agent_pos"], obs["environment_state"])
         start = time.process_time()
         obs, _, terminated, _, _ = env.step(action)
         if render:

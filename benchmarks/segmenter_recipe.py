@@ -164,20 +164,22 @@ class Channels:
 
 @dataclass
 class Recipe:
+    """The training recipe; defaults are the recipe chosen on the dev recordings."""
+
     epochs: int = 15
     batch_size: int = 1024
     lr: float = 2e-3
     weight_decay: float = 1e-4
     schedule: str = "cosine"  # "cosine" | "constant"
     warmup_epochs: float = 1.0
-    dropout: float = 0.1
+    dropout: float = 0.2
     activation: str = "relu"
-    norm: str | None = None
+    norm: str | None = "layer"  # "layer" | "batch" | None ("none" on the CLI)
     label_smoothing: float = 0.1
     class_weighting: bool = False  # inverse-frequency CE weights
     mse_weight: float = 1.0
     input_noise: float = 0.1  # iid Gaussian on normalised inputs
-    offset_noise: float = 0.3  # Gaussian offset per sample and dim, shared by the window's frames
+    offset_noise: float = 0.15  # Gaussian offset per sample and dim, shared by the window's frames
     scale_noise: float = 0.0  # per sample and dim multiplicative jitter (1 + N(0, s)), shared by frames
     std_floor: float = 1e-3
     drop_logcov: bool = True
@@ -444,10 +446,9 @@ def main(argv: list[str] | None = None) -> None:
             cells = [fmt([r[split][k] for r in runs]) for k in FRAME_KEYS]
             print(f"{split:5s} | {variant:14s} | " + " | ".join(f"{c:11s}" for c in cells)
                   + f" | {fmt([r[split]['edit'] for r in runs]):11s} | {np.mean([r['wall_s'] for r in runs]):.0f}")
-    if len(rows) > 1 or rows[0][0] != "dexskills" or True:
-        print("\npaper Table III (20 recordings):")
-        for variant, _ in rows:
-            print(f"paper | {variant:14s} | " + " | ".join(f"{v:<11.2f}" for v in PAPER[variant]))
+    print("\npaper Table III (20 recordings):")
+    for variant, _ in rows:
+        print(f"paper | {variant:14s} | " + " | ".join(f"{v:<11.2f}" for v in PAPER[variant]))
 
 
 if __name__ == "__main__":

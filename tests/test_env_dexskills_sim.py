@@ -12,7 +12,8 @@ from lerobot.envs.factory import make_env, make_env_config
 from lerobot.envs.utils import preprocess_observation
 
 from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
-from lerobot_dexskills.envs.scripted import ScriptedController
+from lerobot_dexskills.envs.scripted import CONTROLLERS
+from lerobot_dexskills.envs.tasks import TASKS
 
 
 def run(env, policy, steps=100, seed=0):
@@ -26,20 +27,40 @@ def run(env, policy, steps=100, seed=0):
     return info["is_success"]
 
 
+def scripted(task):
+    controller = CONTROLLERS[task]()
+    return lambda o: controller.act(o["agent_pos"], o["environment_state"])
+
+
 @pytest.fixture(scope="module")
-def lift_env():
-    env = DexSkillsSimEnv("lift_with_grasp", render_mode=None)
-    yield env
-    env.close()
+def make_task_env():
+    """One env per task for the whole module (building one takes ~0.3 s)."""
+    made = {}
+    yield lambda task: made.setdefault(task, DexSkillsSimEnv(task, render_mode=None))
+    for env in made.values():
+        env.close()
 
 
-def test_scripted_grasp_and_lift_succeeds(lift_env):
-    controller = ScriptedController()
-    assert run(lift_env, lambda o: controller.act(o["agent_pos"], o["environment_state"][:3]), seed=0)
+@pytest.fixture(scope="module")
+def lift_env(make_task_env):
+    return make_task_env("lift_with_grasp")
 
 
-def test_do_nothing_fails(lift_env):
-    assert not run(lift_env, lambda o: np.zeros(18), steps=40)
+@pytest.mark.parametrize("task", ["grasp", "lift_with_grasp"])
+def test_scripted_grasp_succeeds_on_nine_of_ten_seeds(make_task_env, task):
+    env = make_task_env(task)
+    successes = [run(env, scripted(task), steps=40, seed=seed) for seed in range(10)]
+    assert sum(successes) >= 9, successes
+
+
+@pytest.mark.parametrize("task", ["reach", "wipe_forth", "pour"])
+def test_scripted_controller_succeeds(make_task_env, task):
+    assert run(make_task_env(task), scripted(task), steps=60, seed=0)
+
+
+@pytest.mark.parametrize("task", sorted(TASKS))
+def test_do_nothing_fails(make_task_env, task):
+    assert not run(make_task_env(task), lambda o: np.zeros(18), steps=40)
 
 
 def test_reset_is_seeded(lift_env):

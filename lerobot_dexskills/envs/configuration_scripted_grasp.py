@@ -16,7 +16,7 @@ from lerobot_dexskills.layout import STATE_DIM
 @PreTrainedConfig.register_subclass("dexskills_scripted_grasp")
 @dataclass
 class ScriptedGraspConfig(PreTrainedConfig):
-    """No learnable parameters: the policy runs `envs.scripted.ScriptedController`."""
+    """No learnable parameters: the policy runs `envs.scripted.GraspController`."""
 
     # Step cap the controller plans with (m); match the robot's `max_ee_step_m`.
     max_ee_step_m: float = 0.02

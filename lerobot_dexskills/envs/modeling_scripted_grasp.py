@@ -1,4 +1,4 @@
-"""`ScriptedGraspPolicy`: `envs.scripted.ScriptedController` behind LeRobot's policy API.
+"""`ScriptedGraspPolicy`: `envs.scripted.GraspController` behind LeRobot's policy API.
 
 A reference controller, not a learned policy: it shows what succeeds on `grasp` and
 `lift_with_grasp`, and lets tests run `lerobot-eval` end to end on a saved policy.
@@ -15,11 +15,11 @@ from lerobot.processor import DeviceProcessorStep, PolicyProcessorPipeline, Rena
 from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
 
 from lerobot_dexskills.envs.configuration_scripted_grasp import ScriptedGraspConfig, default_features
-from lerobot_dexskills.envs.scripted import ScriptedController
+from lerobot_dexskills.envs.scripted import GraspController
 
 
 class ScriptedGraspPolicy(PreTrainedPolicy):
-    """One `ScriptedController` per batch element, restarted by `reset()`."""
+    """One `GraspController` per batch element, restarted by `reset()`."""
 
     config_class = ScriptedGraspConfig
     name = "dexskills_scripted_grasp"
@@ -27,7 +27,7 @@ class ScriptedGraspPolicy(PreTrainedPolicy):
     def __init__(self, config: ScriptedGraspConfig, **kwargs):
         super().__init__(config)
         self._anchor = torch.nn.Parameter(torch.zeros(1), requires_grad=False)  # so `.to()` / save work
-        self._controllers: list[ScriptedController] = []
+        self._controllers: list[GraspController] = []
 
     def reset(self) -> None:
         self._controllers = []
@@ -46,8 +46,8 @@ class ScriptedGraspPolicy(PreTrainedPolicy):
         state = batch[OBS_STATE].cpu().numpy()
         objects = batch[OBS_ENV_STATE].cpu().numpy()
         while len(self._controllers) < len(state):
-            self._controllers.append(ScriptedController(self.config.max_ee_step_m))
-        actions = np.stack([c.act(s, o[:3]) for c, s, o in zip(self._controllers, state, objects, strict=False)])
+            self._controllers.append(GraspController(self.config.max_ee_step_m))
+        actions = np.stack([c.act(s, o) for c, s, o in zip(self._controllers, state, objects, strict=False)])
         return torch.from_numpy(actions).float().to(batch[OBS_STATE].device)
 
 

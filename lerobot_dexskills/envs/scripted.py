@@ -3,9 +3,9 @@
 The hand grasps palm down: flange horizontal, fingers pointing along +x (away from the
 robot), palm facing the table. In the palm frame, fingers flex towards +x (down in the
 world) and the thumb opposes them along the palm z axis (world x). Tasks lay objects with
-their long side facing the robot, so the hand closes across the narrow side (8.5 cm for
-the sponge) with the three fingers spread along the length, as a real Allegro grasp of
-a sponge does. The object centre sits at `GRASP_POINT` (palm frame) at grasp time. Tasks
+their long side facing the robot, so the hand closes across the narrow side (7.5 cm for
+the package, 8.5 cm for the sponge) with the three fingers spread along the length, as a
+real Allegro grasp does. The object centre sits at `GRASP_POINT` (palm frame). Tasks
 use this geometry for their starting conditions and success checks; the controllers use
 it to act. Each controller is the reference its task is held to (it must succeed, doing
 nothing must fail); `envs.modeling_scripted_grasp` wraps `GraspController` as a LeRobot
@@ -38,23 +38,27 @@ GRASP_POINT = np.array([0.072, 0.0, 0.030])
 BOTTLE_GRASP_POINT = np.array([0.085, 0.0, 0.030])
 PREGRASP_LIFT = 0.05  # the pre-grasp flange pose is this far above the grasp pose (m)
 # Hand joint preshape (16,), optimised on the URDF's collision boxes: fingers hooked
-# (fingertips 7.2 cm below the palm, 10.1 cm out along it), thumb under the palm at
-# -3.1 cm and kept 0.25 rad inside its joint limits so it can still close: a 13.2 cm
-# opening between fingertip centres, 1.5 cm clearance each side of an 8.5 cm object.
+# (fingertips 7.2 cm below the palm, 9.7 cm out along it), thumb tip level with them at
+# -3.3 cm, its joints kept 0.2 rad inside their limits so it can still close: a 13.1 cm
+# opening between tip centres, about 1.5 cm clearance each side of a 7.5 cm object.
 PRESHAPE = np.array([-0.057, 0.294, 0.602, 0.487, 0.0, 0.294, 0.602, 0.487, 0.057, 0.294, 0.602, 0.487,
                      1.396, 0.963, 0.544, 1.519])  # fmt: skip
 CLOSE_STEP = 0.005  # fingertip travel per step towards the object until it touches (m)
 SQUEEZE_STEP = 0.003  # fingertip travel per step into the object once all four touch (m)
 SQUEEZE_STEPS = 4  # squeezing steps: sets the grip force the position-controlled hand holds
 LIFT_STEP = 0.01  # flange rise per step while lifting (m)
-WIPE_STEP = 0.008  # flange travel per step along +x while wiping (m)
-WIPE_PRESS = 0.002  # flange descent per step while no fingertip touches (m)
+WIPE_STEP = 0.005  # flange travel per step along +x while wiping (m)
+WIPE_PRESS = 0.002  # flange descent per step while pressing (m)
+WIPE_CONTACTS = 3  # fingertips (of the 3 fingers; the thumb is folded away) that must touch
+WIPE_PRESS_STEPS = 6  # pressing steps once they touch: sets the force pressing the sponge down
 TILT_STEP = 0.08  # bottle tilt per step while pouring (rad)
 POUR_TILT = 2.1  # total tilt (rad): past horizontal so the spheres roll out of the mouth
 POUR_MOUTH_HEIGHT = 0.32  # height of the bottle mouth over the target while pouring (m)
 
 
-def grasp_flange_pos(object_pos: np.ndarray, rot: np.ndarray = PALM_DOWN, point: np.ndarray = GRASP_POINT) -> np.ndarray:
+def grasp_flange_pos(
+    object_pos: np.ndarray, rot: np.ndarray = PALM_DOWN, point: np.ndarray = GRASP_POINT
+) -> np.ndarray:
     """Flange position that puts `object_pos` at `point` (palm frame) of the hand with
     flange orientation `rot`: by default the palm-down grasp."""
     palm = object_pos - rot @ point
@@ -95,11 +99,12 @@ class ScriptedController(abc.ABC):
     def act(self, state: np.ndarray, object_pose: np.ndarray) -> np.ndarray:
         """The 18-d action (ΔEE 6, ΔFingertip 4x3 in the palm frame) for one step."""
         action = np.zeros(18)
-        self._act(action, state[STATE_EE_POS], state[STATE_CONTACT] > 0.5, np.asarray(object_pose, dtype=float))
+        contact = state[STATE_CONTACT] > 0.5
+        self._act(action, state[STATE_EE_POS], contact, np.asarray(object_pose, dtype=float))
         return action
 
     @abc.abstractmethod
-    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, object_pose: np.ndarray) -> None:
+    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
         """Fill `action` (zeros: hold still) for the current phase."""
 
 
@@ -108,9 +113,9 @@ class ReachController(ScriptedController):
 
     first_phase = "reach"
 
-    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, object_pose: np.ndarray) -> None:
+    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
         if self.phase == "reach":
-            self._move(action, ee_pos, pregrasp_flange_pos(object_pose[:3]), 0.01, then="descend")
+            self._move(action, ee_pos, pregrasp_flange_pos(pose[:3]), 0.01, then="descend")
 
 
 class GraspController(ReachController):
@@ -121,11 +126,11 @@ class GraspController(ReachController):
         super().reset()
         self.squeeze = 0
 
-    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, object_pose: np.ndarray) -> None:
+    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
         if self.phase == "reach":
-            super()._act(action, ee_pos, contact, object_pose)
+            super()._act(action, ee_pos, contact, pose)
         elif self.phase == "descend":
-            self._move(action, ee_pos, grasp_flange_pos(object_pose[:3]), 0.006, then="close")
+            self._move(action, ee_pos, grasp_flange_pos(pose[:3]), 0.006, then="close")
         elif self.phase == "close":
             # Fingers (palm +z side) close towards -z, the thumb (index 3) towards +z.
             squeezing = contact.all()
@@ -141,14 +146,24 @@ class GraspController(ReachController):
 
 
 class WipeController(ScriptedController):
-    """`wipe_forth`: from fingertips resting on the sponge, push it forth (+x) along the
-    table, descending a little whenever no fingertip touches so the contact is kept."""
+    """`wipe_forth`: from fingertips resting on the sponge, press down until most
+    fingertips touch and `WIPE_PRESS_STEPS` more, so friction carries the sponge with the
+    hand, then push it forth (+x) along the table, pressing again if contacts are lost."""
 
-    first_phase = "wipe"
+    first_phase = "press"
 
-    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, object_pose: np.ndarray) -> None:
-        action[0] = WIPE_STEP
-        if not contact.any():
+    def reset(self) -> None:
+        super().reset()
+        self.pressed = 0
+
+    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
+        touching = contact.sum() >= WIPE_CONTACTS
+        self.pressed += int(touching)
+        if self.pressed > WIPE_PRESS_STEPS:
+            self.phase = "wipe"
+        if self.phase == "wipe":
+            action[0] = WIPE_STEP
+        if not touching or self.phase == "press":
             action[2] = -WIPE_PRESS
 
 
@@ -162,9 +177,9 @@ class PourController(ScriptedController):
         super().reset()
         self.tilt = 0.0
 
-    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, object_pose: np.ndarray) -> None:
-        axis = Rotation.from_quat(object_pose[3:]).as_matrix()[:, 2]
-        mouth = object_pose[:3] + axis * BOTTLE.size[2] / 2
+    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
+        axis = Rotation.from_quat(pose[3:]).as_matrix()[:, 2]
+        mouth = pose[:3] + axis * BOTTLE.size[2] / 2
         goal = np.array([*POUR_TARGET, POUR_MOUTH_HEIGHT])
         # The bottle is rigid in the hand: a flange step moves the mouth by the same step.
         action[:3] = self._toward(mouth, goal)

@@ -4,7 +4,8 @@ Each task sets a starting condition (the paper starts some skills from "pre-esta
 verified conditions"), randomises the object pose from the episode seed, and measures
 success. The thresholds are the issue's: Reach within 3 cm of the pre-grasp pose; Grasp
 with all four fingertips in contact and the object off the table; Lift with Grasp the
-object raised by 5 cm; Wipe Forth with sponge contact kept over 8 cm of travel; Pour with
+object raised by 5 cm (both on the package: the sponge's soft contact lets it creep out
+of a fingertip grasp); Wipe Forth with sponge contact kept over 8 cm of travel; Pour with
 the bottle tilted past horizontal over the target and spheres out of the bottle.
 """
 
@@ -46,6 +47,7 @@ class Task(abc.ABC):
             if name != self.object_name:
                 env.place_object(name, (x, y), yaw=0.0)
         x, y = 0.5 + rng.uniform(-0.05, 0.05), rng.uniform(-0.08, 0.08)
+        # Long side facing the robot: the palm-down hand closes across the narrow side.
         env.place_object(self.object_name, (x, y), yaw=np.pi / 2 + rng.uniform(-0.05, 0.05))
         env.move_hand(START_FLANGE, scripted.PALM_DOWN, scripted.PRESHAPE)
         self.start_height = env.object_pos(self.object_name)[2]
@@ -115,7 +117,7 @@ class WipeForth(Task):
 
 
 class Pour(Task):
-    """Starts with the bottle held upright above the table (the grasp weld on); success:
+    """Starts with the bottle held upright in a side grasp (the grasp weld on); success:
     bottle axis below horizontal, its mouth over the target, half the spheres out."""
 
     name, object_name = "pour", BOTTLE.name
