@@ -165,7 +165,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         bank_loss = F.mse_loss(actions, batch["action"])
         stats["skill_bank_loss"] = bank_loss.item()
         loss = cfg.segmenter_loss_weight * seg_loss + cfg.skill_bank_loss_weight * bank_loss
-        stats["segmenter_loss"] = float(seg_loss)
+        stats["segmenter_loss"] = float(seg_loss.detach()) if isinstance(seg_loss, Tensor) else float(seg_loss)
         if self.training:
             self.train_step += 1
         return loss, stats
