@@ -23,8 +23,8 @@ from lerobot.datasets import LeRobotDataset
 from lerobot.datasets.feature_utils import get_delta_indices
 
 
-RECOMMENDED_EPOCHS = 12  # passes over the primitives; see the README's "Training speed"
-RECOMMENDED_BATCH_SIZE = 256
+RECOMMENDED_EPOCHS = 15  # passes over the primitives: the recipe behind the policy's defaults
+RECOMMENDED_BATCH_SIZE = 1024
 
 
 def recommended_train_args(primitives: Path, output: Path, *, num_frames: int, epochs: int = RECOMMENDED_EPOCHS,
@@ -36,7 +36,8 @@ def recommended_train_args(primitives: Path, output: Path, *, num_frames: int, e
         "--policy.type=dexskills", "--policy.device=cpu", "--policy.push_to_hub=false",
         "--dataset.repo_id=local/dexskills_primitives", f"--dataset.root={primitives}",
         f"--output_dir={output}", f"--steps={steps}", f"--batch_size={RECOMMENDED_BATCH_SIZE}", "--num_workers=0",
-        f"--policy.scheduler_decay_steps={steps}", f"--save_freq={steps}", "--log_freq=50", "--wandb.enable=false", *extra,
+        f"--policy.scheduler_warmup_steps={math.ceil(num_frames / RECOMMENDED_BATCH_SIZE)}",  # one epoch
+        f"--policy.scheduler_decay_steps={steps}", f"--save_freq={steps}", "--log_freq=20", "--wandb.enable=false", *extra,
     ]
 
 

@@ -57,7 +57,7 @@ def test_fps_is_checked_against_the_dataset():
 @pytest.mark.parametrize("variant", ["dexskills", "pretrained_ae", "feature_recovery", "feature_encoder", "raw_haptic", "calculated_features"])
 def test_every_variant_trains_and_logs_its_parts(variant):
     torch.manual_seed(0)
-    policy = DexSkillsPolicy(tiny_config(variant=variant, pretrain_steps=2, dropout=0.0, input_noise_std=0.0))
+    policy = DexSkillsPolicy(tiny_config(variant=variant, pretrain_steps=2, dropout=0.0, input_noise_std=0.0, offset_noise_std=0.0))
     opt = torch.optim.Adam(policy.parameters(), lr=1e-2)
     batch = train_batch(tasks=["reach", "grasp"] * 4)
     losses = []
@@ -98,7 +98,7 @@ def test_training_needs_skill_labels():
 
 
 def test_padded_windows_are_left_out_of_the_segmenter_loss():
-    policy = DexSkillsPolicy(tiny_config(dropout=0.0, input_noise_std=0.0)).eval()
+    policy = DexSkillsPolicy(tiny_config(dropout=0.0, input_noise_std=0.0, offset_noise_std=0.0)).eval()
     batch = train_batch()
     clean, _ = policy(batch)
     batch["observation.state_is_pad"][0, 0] = True

@@ -51,9 +51,13 @@ class DexSkillsConfig(PreTrainedConfig):
         variant: one of VARIANTS (Table III); `dexskills` is the paper's method.
         encoder_dims, latent_dim, n_residual_blocks, label_decoder_dims: the authors' architecture
             (1024-512-512-512-512, latent 512, 2 residual blocks, label decoder 512-256-128-20).
+        segmenter_norm: normalisation before every hidden activation of the segmenter (`layer`,
+            `batch` or None); LayerNorm made training stable and generalised best across sessions.
         dropout: dropout after every hidden activation of the segmenter.
-        input_noise_std: Gaussian noise (in normalised units) added to input windows in training:
-            the recordings to segment come from other sessions than the training demonstrations.
+        offset_noise_std: std of a random offset per training window and dim (normalised units),
+            the same for every frame of the input and target windows: it simulates the shift
+            between recording sessions, the main error source on unseen recordings.
+        input_noise_std: i.i.d. Gaussian noise added to the input window only in training.
         label_smoothing: cross-entropy label smoothing.
         reconstruction_weight / classification_weight: weights of MSE(target window) and CE(skill).
         pretrain_steps: for `pretrained_ae`, optimiser steps of AE-only training before the label
@@ -78,8 +82,10 @@ class DexSkillsConfig(PreTrainedConfig):
             median demonstrated duration.
         switch_confidence: smoothed probability of the next planned skill that triggers an early switch.
 
-    Optimiser: AdamW (`optimizer_lr`, `optimizer_weight_decay`), cosine decay with warm-up
-    (`scheduler_warmup_steps`, `scheduler_decay_steps`, `scheduler_decay_lr`).
+    Optimiser: AdamW (`optimizer_lr`, `optimizer_weight_decay`, `optimizer_grad_clip_norm`), cosine
+    decay with warm-up (`scheduler_warmup_steps`, `scheduler_decay_steps`, `scheduler_decay_lr`); the
+    defaults are the recipe for 15 epochs of the release's primitives at batch 1024 (about one epoch
+    of warm-up), chosen on held-out development recordings only (README, "Segmentation results").
     """
 
     fps: int = FPS
@@ -91,14 +97,16 @@ class DexSkillsConfig(PreTrainedConfig):
     latent_dim: int = 512
     n_residual_blocks: int = 2
     label_decoder_dims: tuple[int, ...] = (256, 128)
-    dropout: float = 0.1
+    segmenter_norm: str | None = "layer"
+    dropout: float = 0.2
+    offset_noise_std: float = 0.15
     input_noise_std: float = 0.1
     label_smoothing: float = 0.1
     reconstruction_weight: float = 1.0
     classification_weight: float = 1.0
     pretrain_steps: int = 1000
     excluded_feature_dims: tuple[int, ...] = tuple(range(71, 83))
-    normalization_std_floor: float = 1e-2
+    normalization_std_floor: float = 1e-3
 
     skill_bank_hidden_dims: tuple[int, ...] = (256, 256)
     segmenter_loss_weight: float = 1.0
@@ -112,11 +120,12 @@ class DexSkillsConfig(PreTrainedConfig):
     max_skill_fraction: float = 1.5
     switch_confidence: float = 0.6
 
-    optimizer_lr: float = 1e-3
+    optimizer_lr: float = 2e-3
     optimizer_weight_decay: float = 1e-4
-    scheduler_warmup_steps: int = 100
-    scheduler_decay_steps: int = 5000
-    scheduler_decay_lr: float = 1e-5
+    optimizer_grad_clip_norm: float = 1.0
+    scheduler_warmup_steps: int = 20
+    scheduler_decay_steps: int = 280
+    scheduler_decay_lr: float = 1e-6
 
     normalization_mapping: dict[str, NormalizationMode] = field(
         default_factory=lambda: {
@@ -148,6 +157,8 @@ class DexSkillsConfig(PreTrainedConfig):
             raise ValueError(f"prediction_offset_s must be positive, got {self.prediction_offset_s}")
         if not all(0 <= d < FEATURE_DIM for d in self.excluded_feature_dims):
             raise ValueError(f"excluded_feature_dims must lie in 0..{FEATURE_DIM - 1}, got {self.excluded_feature_dims}")
+        if self.segmenter_norm not in (None, "layer", "batch"):
+            raise ValueError(f"segmenter_norm must be 'layer', 'batch' or None, got {self.segmenter_norm!r}")
         if self.normalization_std_floor <= 0:
             raise ValueError("normalization_std_floor must be positive")
         if not 0 < self.min_skill_fraction <= self.max_skill_fraction:
@@ -192,7 +203,7 @@ class DexSkillsConfig(PreTrainedConfig):
         return VARIANTS[self.variant][1]
 
     def get_optimizer_preset(self) -> AdamWConfig:
-        return AdamWConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay)
+        return AdamWConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay, grad_clip_norm=self.optimizer_grad_clip_norm)
 
     def get_scheduler_preset(self) -> CosineDecayWithWarmupSchedulerConfig:
         return CosineDecayWithWarmupSchedulerConfig(

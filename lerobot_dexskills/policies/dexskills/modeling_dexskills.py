@@ -97,6 +97,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
             n_residual_blocks=config.n_residual_blocks,
             label_decoder_dims=config.label_decoder_dims,
             dropout=config.dropout,
+            norm=config.segmenter_norm,
             use_decoder=target is not None,
         )
         self.bank_keys = [k for k in (STATE, ENV_STATE) if k in config.input_features]
@@ -143,8 +144,8 @@ class DexSkillsPolicy(PreTrainedPolicy):
         labels = self._labels(batch)
         x, target, valid = self._windows(batch)
         cfg = self.config
-        if self.training and cfg.input_noise_std > 0:
-            x = x + cfg.input_noise_std * torch.randn_like(x)
+        if self.training:
+            x, target = self._augment(x, target)
         out = self.segmenter(x)
         stats: dict[str, float] = {}
         pretraining = cfg.variant == "pretrained_ae" and int(self.train_step) < cfg.pretrain_steps
@@ -169,6 +170,14 @@ class DexSkillsPolicy(PreTrainedPolicy):
         if self.training:
             self.train_step += 1
         return loss, stats
+
+    def _augment(self, x: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
+        """A per-window offset shared by every frame of input and target (a session shift), plus
+        i.i.d. noise on the input."""
+        cfg = self.config
+        offset = cfg.offset_noise_std * torch.randn(x.shape[0], self.frame_dim, device=x.device)
+        x = x + offset.repeat(1, x.shape[1] // self.frame_dim) + cfg.input_noise_std * torch.randn_like(x)
+        return x, target + offset.repeat(1, target.shape[1] // self.frame_dim)
 
     def _labels(self, batch: dict) -> Tensor:
         tasks = batch.get("task")
