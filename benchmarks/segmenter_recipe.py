@@ -129,6 +129,8 @@ class Channels:
     use_feat: bool
     use_state: bool
     drop_logcov: bool
+    drop_feat: tuple[int, ...] = ()  # extra feature dims left out (e.g. absolute poses)
+    drop_state: tuple[int, ...] = ()  # state dims left out
     feat_mean: np.ndarray | None = None
     feat_std: np.ndarray | None = None
     state_mean: np.ndarray | None = None
@@ -136,10 +138,17 @@ class Channels:
 
     def feat_dims(self) -> np.ndarray:
         dims = np.arange(83)
-        return dims[(dims < LOGCOV.start) | (dims >= LOGCOV.stop)] if self.drop_logcov else dims
+        keep = ~np.isin(dims, self.drop_feat)
+        if self.drop_logcov:
+            keep &= (dims < LOGCOV.start) | (dims >= LOGCOV.stop)
+        return dims[keep]
+
+    def state_dims(self) -> np.ndarray:
+        dims = np.arange(27)
+        return dims[~np.isin(dims, self.drop_state)]
 
     def fit(self, fr: Frames, rows: np.ndarray, floor: float) -> Channels:
-        f, s = fr.feat[rows][:, self.feat_dims()], fr.state[rows]
+        f, s = fr.feat[rows][:, self.feat_dims()], fr.state[rows][:, self.state_dims()]
         self.feat_mean, self.feat_std = f.mean(0), np.maximum(f.std(0), floor)
         self.state_mean, self.state_std = s.mean(0), np.maximum(s.std(0), floor)
         return self
@@ -151,12 +160,12 @@ class Channels:
             f = (fr.feat[:, self.feat_dims()] - self.feat_mean) / self.feat_std
             parts += [f[rows[:, j]] for j in range(rows.shape[1])]
         if self.use_state:
-            s = (fr.state - self.state_mean) / self.state_std
+            s = (fr.state[:, self.state_dims()] - self.state_mean) / self.state_std
             parts += [s[rows[:, j]] for j in range(rows.shape[1])]
         return np.concatenate(parts, axis=1).astype(np.float32)
 
     def frame_width(self) -> int:
-        return self.use_feat * len(self.feat_dims()) + self.use_state * 27
+        return self.use_feat * len(self.feat_dims()) + self.use_state * len(self.state_dims())
 
 
 # ----------------------------------------------------------------------------- recipe
@@ -184,6 +193,17 @@ class Recipe:
     std_floor: float = 1e-3
     drop_logcov: bool = True
     grad_clip: float = 1.0
+    drop_feature_dims: str = ""  # e.g. "6-8,15-42" (EE rotation vector, fingertip poses)
+    drop_state_dims: str = ""  # e.g. "24-26" (EE position)
+
+
+def parse_dims(spec: str) -> tuple[int, ...]:
+    """'6-8,15-42' -> (6, 7, 8, 15, ..., 42); '' -> ()."""
+    out: list[int] = []
+    for part in filter(None, (p.strip() for p in spec.split(","))):
+        lo, _, hi = part.partition("-")
+        out += range(int(lo), int(hi or lo) + 1)
+    return tuple(sorted(set(out)))
 
 
 def set_threads() -> None:
@@ -227,8 +247,9 @@ def to_frame_major(w: np.ndarray, ch: Channels) -> np.ndarray:
         groups.append([w[:, off + j * nf: off + (j + 1) * nf] for j in range(3)])
         off += 3 * nf
     if ch.use_state:
-        groups.append([w[:, off + j * 27: off + (j + 1) * 27] for j in range(3)])
-        off += 3 * 27
+        ns = len(ch.state_dims())
+        groups.append([w[:, off + j * ns: off + (j + 1) * ns] for j in range(3)])
+        off += 3 * ns
     for j in range(3):
         parts += [g[j] for g in groups]
     return np.concatenate(parts, axis=1)
@@ -375,7 +396,7 @@ def run_one(prim: Frames, lh: Frames, variant: str, r: Recipe, seed: int, holdou
     torch.manual_seed(seed)
     np.random.seed(seed)
     mask = holdout_mask(prim, holdout, seed=12345)  # same split for every seed
-    ch = Channels(use_feat, use_state, r.drop_logcov)
+    ch = Channels(use_feat, use_state, r.drop_logcov, parse_dims(r.drop_feature_dims), parse_dims(r.drop_state_dims))
     data = build_data(prim, lh, ch, r, mask)
     centre_mask = mask[np.flatnonzero(prim.sample >= 0)]
     idx = np.flatnonzero(centre_mask)
@@ -405,6 +426,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--log-every", type=int, default=0)
     ap.add_argument("--json", type=Path, default=None, help="append one JSON line per run here")
     ap.add_argument("--tag", default="")
+    ap.add_argument("--splits", default="dev,test,all", help="splits printed (comma list); use 'dev' while choosing")
     defaults = Recipe()
     for name, val in vars(defaults).items():
         kind = type(val) if val is not None else str
@@ -431,7 +453,7 @@ def main(argv: list[str] | None = None) -> None:
         for seed in args.seeds:
             res = run_one(prim, lh, variant, recipe, seed, args.holdout, args.log_every)
             runs.append(res)
-            line = " ".join(f"{s}:acc={res[s]['accuracy']:.3f},iou={res[s]['mean_iou']:.3f}" for s in ("dev", "test", "all"))
+            line = " ".join(f"{s}:acc={res[s]['accuracy']:.3f},iou={res[s]['mean_iou']:.3f}" for s in args.splits.split(","))
             extra = f" heldout_prim_acc={res['heldout_prim_acc']:.3f}" if "heldout_prim_acc" in res else ""
             print(f"[{args.tag}] {variant} seed={seed} {line}{extra} wall={res['wall_s']:.0f}s", flush=True)
             if args.json:
@@ -440,7 +462,7 @@ def main(argv: list[str] | None = None) -> None:
                                          "recipe": vars(recipe), **res}) + "\n")
         rows.append((variant, runs))
     print("\nmean ± std over seeds", args.seeds, "(dev = LH_1,6,9,12,18; test = LH_4,7,10,15,20; all includes dev)")
-    for split in ("dev", "test", "all"):
+    for split in args.splits.split(","):
         print(f"\n{split:5s} | {'variant':14s} | " + " | ".join(f"{k:11s}" for k in FRAME_KEYS) + " | edit        | wall s")
         for variant, runs in rows:
             cells = [fmt([r[split][k] for r in runs]) for k in FRAME_KEYS]

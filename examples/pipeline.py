@@ -6,7 +6,8 @@
 2. `dexskills train` (LeRobot's training loop, dataset in memory) on the primitives only:
    OUTPUT/train/checkpoints/last/pretrained_model
 3. `dexskills segment` + `dexskills evaluate` on the long-horizon recordings, which training
-   never sees: OUTPUT/segmentation/{predictions.parquet, metrics.json, *.png}
+   never sees: OUTPUT/segmentation/{predictions.parquet, metrics.json, *.png}; the table pools
+   all recordings and, separately, the test recordings the default recipe was never tuned on.
 """
 
 from __future__ import annotations
@@ -17,7 +18,11 @@ import shutil
 import time
 from pathlib import Path
 
+import pandas as pd
+
 from lerobot_dexskills.cli import main as dexskills
+from lerobot_dexskills.evaluation.metrics import pooled_and_per_episode
+from lerobot_dexskills.evaluation.paper import TEST_RECORDINGS
 from lerobot_dexskills.training import RECOMMENDED_EPOCHS, recommended_train_args
 
 def step(*argv: str) -> None:
@@ -55,8 +60,12 @@ def main() -> None:
     timings["segment + evaluate"] = time.perf_counter() - t
 
     metrics = json.loads((seg / "metrics.json").read_text())
+    preds = pd.read_parquet(seg / "predictions.parquet")
+    test = {k: (g["skill_true"].to_numpy(), g["skill_pred"].to_numpy()) for k, g in preds.groupby("episode") if k in TEST_RECORDINGS}
+    pooled_test = pooled_and_per_episode(test)["pooled"]
     print("\n| recording | accuracy | mean IoU | edit | F1@50 |\n|---|---|---|---|---|")
-    for key, m in [*metrics["per_episode"].items(), ("pooled", metrics["pooled"])]:
+    rows = [*metrics["per_episode"].items(), ("pooled, all", metrics["pooled"]), ("pooled, test recordings", pooled_test)]
+    for key, m in rows:
         print(f"| {key} | {m['accuracy']:.3f} | {m['mean_iou']:.3f} | {m['edit']:.1f} | {m['f1@50']:.3f} |")
     print("\n" + "\n".join(f"{k}: {v:.0f} s" for k, v in timings.items()))
     print(f"policy: {ckpt}\nsegmentation: {seg}")

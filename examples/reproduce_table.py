@@ -8,7 +8,7 @@ primitive demonstrations only, with the same budget in epochs, then scored on th
 recordings with `dexskills evaluate` (the authors' protocol). Writes per method
 `DIR/<method>/pretrained_model/`, `metrics.json`, `predictions.parquet`, and `DIR/table.md`:
 the paper's numbers beside the measured ones, pooled over all recordings and over the test
-recordings alone (those never looked at while choosing the recipe; see `TEST_RECORDINGS`).
+recordings alone (never looked at while choosing the recipe: `evaluation.paper.TEST_RECORDINGS`).
 `--quick` trains a tiny network for a fraction of an epoch: a smoke test for CI, not a result.
 """
 
@@ -23,24 +23,11 @@ import time
 from pathlib import Path
 
 from lerobot_dexskills.evaluation.metrics import pooled_and_per_episode
+from lerobot_dexskills.evaluation.paper import TABLE_III, TABLE_III_METRICS, TEST_RECORDINGS, TITLES
 from lerobot_dexskills.policies.dexskills.configuration_dexskills import VARIANTS
 from lerobot_dexskills.segmentation import predictions_frame, segment_dataset
 from lerobot_dexskills.training import RECOMMENDED_EPOCHS, recommended_train_args
 
-# Recordings the default recipe was never tuned on (the others, LH_1/6/9/12/18, were the dev set).
-TEST_RECORDINGS = ("LH_4", "LH_7", "LH_10", "LH_15", "LH_20")
-PAPER = {  # Table III: accuracy, precision, recall, F1, average IoU
-    "dexskills": (0.91, 0.89, 0.85, 0.87, 0.79),
-    "pretrained_ae": (0.83, 0.81, 0.76, 0.76, 0.64),
-    "feature_recovery": (0.73, 0.64, 0.66, 0.63, 0.56),
-    "feature_encoder": (0.83, 0.80, 0.76, 0.75, 0.63),
-    "raw_haptic": (0.35, 0.40, 0.37, 0.34, 0.23),
-    "calculated_features": (0.76, 0.77, 0.69, 0.69, 0.55),
-}
-TITLES = {
-    "dexskills": "DexSkills", "pretrained_ae": "Pre-trained AE + LD", "feature_recovery": "Feature recovery AE + LD",
-    "feature_encoder": "Feature Encoder + LD", "raw_haptic": "Raw haptic data", "calculated_features": "Calculated feature",
-}
 QUICK = ("--policy.encoder_dims=[64,64]", "--policy.latent_dim=32", "--policy.label_decoder_dims=[32]", "--policy.skill_bank_hidden_dims=[16]")
 
 
@@ -88,7 +75,7 @@ def main() -> None:
         results[method] = metrics
         print(f"{method}: accuracy {metrics['pooled']['accuracy']:.3f}, mean IoU {metrics['pooled']['mean_iou']:.3f}, trained in {seconds:.0f} s")
 
-    keys = ("accuracy", "precision", "recall", "f1", "mean_iou")
+    keys = TABLE_III_METRICS
     lines = [f"# Table III, reproduced ({'quick smoke run' if args.quick else f'{epochs:g} epochs each'})", "",
              "paper / measured on all recordings / measured on the test recordings " + ", ".join(TEST_RECORDINGS), "",
              "| metric | " + " | ".join(TITLES[m] for m in methods) + " |", "|---" * (len(methods) + 1) + "|"]
@@ -96,7 +83,7 @@ def main() -> None:
         cells = []
         for m in methods:
             test = results[m]["pooled_test_recordings"]
-            cells.append(f"{PAPER[m][i]:.2f} / {results[m]['pooled'][key]:.2f} / {test[key]:.2f}" if test else f"{PAPER[m][i]:.2f} / {results[m]['pooled'][key]:.2f} / –")
+            cells.append(f"{TABLE_III[m][i]:.2f} / {results[m]['pooled'][key]:.2f} / {test[key]:.2f}" if test else f"{TABLE_III[m][i]:.2f} / {results[m]['pooled'][key]:.2f} / –")
         lines.append(f"| {key} | " + " | ".join(cells) + " |")
     for key in ("edit", "f1@10", "f1@25", "f1@50"):
         lines.append(f"| {key} | " + " | ".join(f"– / {results[m]['pooled'][key]:.2f}" for m in methods) + " |")
