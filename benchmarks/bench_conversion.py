@@ -9,7 +9,6 @@ Verification is not part of the conversion: tests re-window the written episodes
 from __future__ import annotations
 
 import argparse
-import os
 import resource
 import tempfile
 import time
@@ -17,12 +16,12 @@ from pathlib import Path
 
 from conversions.convert import convert
 from conversions.primitive_episodes import rebuild_episodes
-from conversions.release import load_primitive_samples
+from conversions.release import default_release_dir, load_primitive_samples
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--raw-dir", type=Path, default=Path(os.environ.get("DEXSKILLS_DATA", "../shared/dexskills")))
+    parser.add_argument("--raw-dir", type=Path, default=default_release_dir())
     args = parser.parse_args()
     rows = []
     t = time.perf_counter()
@@ -36,7 +35,7 @@ def main() -> None:
         result = convert(args.raw_dir, Path(tmp) / "out")
         rows.append(("whole conversion (both datasets, cards)", time.perf_counter() - t))
     peak_gb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6  # KiB on Linux
-    print(f"| phase | seconds |\n|---|---|")
+    print("| phase | seconds |\n|---|---|")
     for name, sec in rows:
         print(f"| {name} | {sec:.1f} |")
     print(f"\npeak memory (max RSS): {peak_gb:.2f} GB; "

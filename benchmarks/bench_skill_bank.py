@@ -3,8 +3,8 @@
     python benchmarks/bench_skill_bank.py --primitives OUT/converted/primitives [--epochs 60]
 
 Every 5th demonstration of each skill (by episode order) is held out. Both models see the same
-observation (`observation.state`, z-scored with training statistics, std floored as the policy
-does) and predict the z-scored action with MSE: the policy's `SkillBank` (one MLP per skill,
+observation (`observation.state`, z-scored with training statistics, constant dims guarded as
+the policy's processor does) and predict the z-scored action with MSE: the policy's `SkillBank` (one MLP per skill,
 trained only on that skill's frames) against a single MLP of the same width trained on all
 frames. Prints a table of held-out MSE per skill (in normalised action units).
 """
@@ -20,6 +20,7 @@ import torch
 
 from lerobot_dexskills.policies.dexskills.configuration_dexskills import DexSkillsConfig
 from lerobot_dexskills.policies.dexskills.modeling_dexskills import SkillBank
+from lerobot_dexskills.policies.dexskills.processor_dexskills import guard_constant_dims
 from lerobot_dexskills.skills import NUM_SKILLS, SKILLS
 
 
@@ -54,8 +55,8 @@ def main() -> None:
         eps = np.unique(episode[skill == s])
         held_out |= np.isin(episode, eps[4::5])
     floor = DexSkillsConfig.normalization_std_floor
-    mean_o, std_o = obs[~held_out].mean(0), np.maximum(obs[~held_out].std(0), floor)
-    mean_a, std_a = act[~held_out].mean(0), np.maximum(act[~held_out].std(0), floor)
+    stats = guard_constant_dims({k: {"mean": v.mean(0), "std": v.std(0)} for k, v in (("obs", obs[~held_out]), ("act", act[~held_out]))}, floor)
+    (mean_o, std_o), (mean_a, std_a) = ((stats[k]["mean"], stats[k]["std"]) for k in ("obs", "act"))
     x = torch.tensor((obs - mean_o) / std_o, dtype=torch.float32)
     y = torch.tensor((act - mean_a) / std_a, dtype=torch.float32)
     s = torch.tensor(skill)

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import pickle
 import re
 import zipfile
@@ -36,6 +37,11 @@ _WIDTHS = {
     "feature_output": WINDOW_FRAMES * FEATURE_DIM,
     "action": 9,
 }
+
+
+def default_release_dir() -> Path:
+    """Where the release is looked for: `$DEXSKILLS_DATA`, else `../shared/dexskills` (from the working directory)."""
+    return Path(os.environ.get("DEXSKILLS_DATA", "../shared/dexskills"))
 
 
 class ReleaseError(ValueError):

@@ -15,19 +15,19 @@ Run: DEXSKILLS_DATA=/path/to/dexskills python examples/verify_features.py
 
 from __future__ import annotations
 
-import os
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from conversions.release import default_release_dir
 from lerobot_dexskills.features import compute_features, raw_from_release
 from lerobot_dexskills.layout import (
     FEAT_EE_ANGVEL, FEAT_EE_DIR, FEAT_EE_ROTVEC, FEAT_EE_VEL, FEAT_FINGERTIP_POSE, FEAT_FINGERTIP_VEL,
-    FEAT_POS_LOGCOV, FEAT_UNUSED, FEAT_VEL_LOGCOV, FEATURE_DIM, STATE_DIM, STATE_EE_POS,
+    FEAT_POS_LOGCOV, FEAT_UNUSED, FEAT_VEL_LOGCOV, FEATURE_DIM, STATE_DIM,
 )
 
-DATA = Path(os.environ.get("DEXSKILLS_DATA", Path(__file__).resolve().parents[1] / "../shared/dexskills"))
+DATA = default_release_dir()
 GROUPS = {
     "ee_dir 0-2": FEAT_EE_DIR, "ee_vel 3-5": FEAT_EE_VEL, "ee_rotvec 6-8 (input)": FEAT_EE_ROTVEC,
     "ee_angvel 9-11": FEAT_EE_ANGVEL, "unused 12-14": FEAT_UNUSED,

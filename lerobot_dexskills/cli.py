@@ -3,11 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
-DEFAULT_DATA = os.environ.get("DEXSKILLS_DATA", "../shared/dexskills")
+from conversions.release import default_release_dir
+
 
 
 def _convert(args: argparse.Namespace) -> int:
@@ -72,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Read a release folder (dataset/, LH_dataset/, json_file/LH_final.json) and write "
                        "OUTPUT/primitives (one episode per demonstration) and OUTPUT/long_horizon (one episode per "
                        "recording), atomically.")
-    p.add_argument("--raw-dir", default=DEFAULT_DATA, help=f"release folder (default: $DEXSKILLS_DATA or ../shared/dexskills; now {DEFAULT_DATA})")
+    p.add_argument("--raw-dir", default=str(default_release_dir()), help=f"release folder (default: $DEXSKILLS_DATA or ../shared/dexskills; now {default_release_dir()})")
     p.add_argument("--output", required=True, help="output folder; receives primitives/ and long_horizon/")
     p.add_argument("--push-to-hub", metavar="ORG/NAME", help="also push as ORG/NAME_primitives and ORG/NAME_long_horizon (repo ids local/dexskills_* otherwise)")
     p.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it exists (only once the new conversion is complete)")

@@ -7,18 +7,15 @@ from pathlib import Path
 
 import pytest
 
-REPO = Path(__file__).resolve().parents[1]
+from conversions.release import default_release_dir
+
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 
-def release_dir() -> Path:
-    return Path(os.environ.get("DEXSKILLS_DATA", REPO / ".." / "shared" / "dexskills")).resolve()
-
-
 @pytest.fixture(scope="session")
 def release() -> Path:
-    path = release_dir()
+    path = default_release_dir().resolve()
     if not (path / "dataset").is_dir():
         pytest.skip(f"DexSkills release not found at {path}: set DEXSKILLS_DATA to the release folder")
     return path

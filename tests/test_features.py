@@ -2,20 +2,19 @@
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
+from conversions.release import default_release_dir
 from lerobot_dexskills.features import HapticFeatureExtractor, RawSignals, compute_features, raw_from_release
 from lerobot_dexskills.layout import (
     FEAT_EE_ANGVEL, FEAT_EE_DIR, FEAT_EE_VEL, FEAT_FINGERTIP_VEL, FEAT_POS_LOGCOV, FEAT_UNUSED,
     FEAT_VEL_LOGCOV, FEATURE_DIM, STATE_DIM, STATE_TACTILE_NORM,
 )
 
-DATA = Path(os.environ.get("DEXSKILLS_DATA", Path(__file__).resolve().parents[1] / "../shared/dexskills"))
+DATA = default_release_dir()
 
 
 def synthetic(T: int = 40, seed: int = 0) -> RawSignals:

@@ -7,15 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from lerobot_dexskills.evaluation import (
-    METRIC_KEYS,
-    CausalSmoother,
-    labelled_frames,
-    pooled_and_per_episode,
-    segmentation_metrics,
-    smooth_causal,
-    smooth_offline,
-)
+from lerobot_dexskills.evaluation.metrics import METRIC_KEYS, labelled_frames, pooled_and_per_episode, segmentation_metrics
+from lerobot_dexskills.evaluation.smoothing import CausalSmoother, smooth_causal, smooth_offline
 
 approx = pytest.approx
 

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lerobot_dexskills.evaluation import plot_confusion, plot_timeline, plot_tsne
+from lerobot_dexskills.evaluation.plots import plot_confusion, plot_timeline, plot_tsne
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

@@ -9,7 +9,7 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 
 from lerobot_dexskills.policies.dexskills.configuration_dexskills import DexSkillsConfig
 from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy
-from lerobot_dexskills.policies.dexskills.processor_dexskills import floor_std, make_dexskills_pre_post_processors
+from lerobot_dexskills.policies.dexskills.processor_dexskills import guard_constant_dims, make_dexskills_pre_post_processors
 from lerobot_dexskills.skills import skill
 
 TINY = {"encoder_dims": (32, 32), "latent_dim": 16, "label_decoder_dims": (16,), "skill_bank_hidden_dims": (16,)}
@@ -166,8 +166,10 @@ def test_zero_variance_dims_stay_finite_after_normalisation():
              "observation.haptic_features": {"mean": torch.zeros(83), "std": torch.ones(83)}}
     stats["observation.state"]["std"][12] = 0.0
     stats["observation.haptic_features"]["std"][12:15] = 0.0
-    assert floor_std(stats, 0.01)["observation.state"]["std"][12] == pytest.approx(0.01)
+    guarded = guard_constant_dims(stats, 0.01)["observation.state"]["std"]
+    assert guarded[12] == 1.0 and guarded[0] == 1.0 and stats["observation.state"]["std"][12] == 0.0  # a copy
     pre, _ = make_dexskills_pre_post_processors(tiny_config(), stats)
     obs = {"observation.state": torch.full((1, 27), 0.5), "observation.haptic_features": torch.full((1, 83), 0.5)}
     out = pre(obs)
-    assert out["observation.state"].abs().max() <= 50 and out["observation.haptic_features"].abs().max() <= 50
+    torch.testing.assert_close(out["observation.state"], obs["observation.state"])  # mean 0, std 1 / guarded dims
+    torch.testing.assert_close(out["observation.haptic_features"], obs["observation.haptic_features"])

@@ -135,3 +135,42 @@ def test_no_nan_with_zero_variance_dims_after_normalisation():
     for t in (out.latent, out.logits, out.reconstruction, out.label_features):
         assert torch.isfinite(t).all()
     assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)
+
+
+def _recipe_module():
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[1] / "benchmarks" / "segmenter_recipe.py"
+    spec = importlib.util.spec_from_file_location("segmenter_recipe", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_recipe_dim_selection_drops_the_named_dims_in_frame_major_layout():
+    pytest.importorskip("pandas")
+    sr = _recipe_module()
+    assert sr.parse_dims("") == ()
+    assert sr.parse_dims("24-26") == (24, 25, 26)
+    assert sr.parse_dims("6-8, 15-16,7") == (6, 7, 8, 15, 16)
+    n = 12
+    rng = np.random.default_rng(0)
+    fr = sr.Frames(state=rng.normal(size=(n, 27)).astype(np.float32),
+                   feat=rng.normal(size=(n, 83)).astype(np.float32),
+                   label=np.zeros(n, dtype=np.int64), episode=np.zeros(n, dtype=np.int64),
+                   sample=np.arange(n, dtype=np.int64))
+    ch = sr.Channels(True, True, True, sr.parse_dims("6-8,15-42"), sr.parse_dims("24-26"))
+    nf, ns = 83 - 12 - 3 - 28, 27 - 3
+    assert len(ch.feat_dims()) == nf and len(ch.state_dims()) == ns and ch.frame_width() == nf + ns
+    assert not set(ch.feat_dims()) & {6, 7, 8, 15, 42, 71, 82}
+    ch.fit(fr, np.arange(n), 1e-3)
+    rows = sr.window_rows(fr.episode, np.arange(4, 10), sr.OFFSETS_IN, clamp=False)
+    w = sr.to_frame_major(ch.windows(fr, rows), ch)
+    assert w.shape == (6, 3 * (nf + ns))
+    # frame j of the window = [kept features(t+o_j), kept state(t+o_j)], z-scored
+    for j, o in enumerate(sr.OFFSETS_IN):
+        t = np.arange(4, 10) + o
+        f = (fr.feat[t][:, ch.feat_dims()] - ch.feat_mean) / ch.feat_std
+        s = (fr.state[t][:, ch.state_dims()] - ch.state_mean) / ch.state_std
+        np.testing.assert_allclose(w[:, j * (nf + ns):(j + 1) * (nf + ns)], np.concatenate([f, s], 1), rtol=1e-5)

@@ -64,8 +64,9 @@ class DexSkillsConfig(PreTrainedConfig):
             decoder is trained alone on the frozen encoder (the step counter is saved in checkpoints).
         excluded_feature_dims: haptic feature dims never fed to the segmenter (default: the
             triu(log cov) terms 71-82, which cannot be recomputed for new recordings).
-        normalization_std_floor: lower bound on the standard deviation used to z-score each dim, so
-            dims constant in the training data (state 12, features 12-14) stay finite on other data.
+        normalization_std_floor: dims whose training standard deviation is below it are only centred
+            (std taken as 1), so dims constant in the training data (state 12, features 12-14) do not
+            blow up on other data.
 
     Skill bank:
         skill_bank_hidden_dims: hidden widths of each skill's MLP.
@@ -106,7 +107,7 @@ class DexSkillsConfig(PreTrainedConfig):
     classification_weight: float = 1.0
     pretrain_steps: int = 1000
     excluded_feature_dims: tuple[int, ...] = tuple(range(71, 83))
-    normalization_std_floor: float = 1e-3
+    normalization_std_floor: float = 1e-2
 
     skill_bank_hidden_dims: tuple[int, ...] = (256, 256)
     segmenter_loss_weight: float = 1.0

@@ -1,7 +1,8 @@
 """Pre/post-processing of the `dexskills` policy: LeRobot's default pipelines (rename, batch,
-device, normalise / unnormalise) with one guard: each dim's standard deviation is floored at
-`normalization_std_floor`, so dims that are constant in the training data (state dim 12,
-haptic feature dims 12-14) map other data to finite values instead of blowing up by 1/eps.
+device, normalise / unnormalise) with one guard: a dim whose training standard deviation is
+below `normalization_std_floor` (state dim 12 and haptic feature dims 12-14 in the release,
+constant up to float noise) is only centred (its std is taken as 1), so other data's values
+there pass through in their own units instead of being blown up by 1/std.
 """
 
 from __future__ import annotations
@@ -15,8 +16,8 @@ from lerobot.processor import PolicyAction, PolicyProcessorPipeline, make_defaul
 from lerobot_dexskills.policies.dexskills.configuration_dexskills import DexSkillsConfig
 
 
-def floor_std(stats: dict[str, dict[str, Any]] | None, floor: float) -> dict[str, dict[str, Any]] | None:
-    """A copy of `stats` whose `std` entries are at least `floor`."""
+def guard_constant_dims(stats: dict[str, dict[str, Any]] | None, floor: float) -> dict[str, dict[str, Any]] | None:
+    """A copy of `stats` whose `std` entries below `floor` are replaced by 1."""
     if stats is None:
         return None
     out = {}
@@ -24,7 +25,11 @@ def floor_std(stats: dict[str, dict[str, Any]] | None, floor: float) -> dict[str
         s = dict(s)
         if "std" in s:
             std = s["std"]
-            s["std"] = torch.clamp(std, min=floor) if isinstance(std, torch.Tensor) else np.maximum(np.asarray(std), floor)
+            if isinstance(std, torch.Tensor):
+                s["std"] = torch.where(std < floor, torch.ones_like(std), std)
+            else:
+                std = np.asarray(std)
+                s["std"] = np.where(std < floor, 1.0, std).astype(std.dtype)
         out[key] = s
     return out
 
@@ -38,4 +43,4 @@ def make_dexskills_pre_post_processors(
 ]:
     """LeRobot's standard step names (`rename_observations_processor`, `device_processor`,
     `normalizer_processor`, `unnormalizer_processor`), so train/eval overrides apply."""
-    return make_default_pre_post_processors(config, floor_std(dataset_stats, config.normalization_std_floor))
+    return make_default_pre_post_processors(config, guard_constant_dims(dataset_stats, config.normalization_std_floor))
