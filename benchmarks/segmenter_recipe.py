@@ -45,7 +45,8 @@ import torch
 import torch.nn.functional as F
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from lerobot_dexskills.evaluation import pooled_and_per_episode, smooth_offline  # noqa: E402
+from lerobot_dexskills.evaluation.metrics import pooled_and_per_episode  # noqa: E402
+from lerobot_dexskills.evaluation.smoothing import smooth_offline  # noqa: E402
 from lerobot_dexskills.policies.dexskills.segmenter import HapticSegmenter  # noqa: E402
 from lerobot_dexskills.skills import NUM_SKILLS, SKILLS  # noqa: E402
 
