@@ -23,7 +23,7 @@ from lerobot.datasets import LeRobotDataset
 from lerobot.datasets.feature_utils import get_delta_indices
 
 
-RECOMMENDED_EPOCHS = 15  # passes over the primitives: the recipe behind the policy's defaults
+RECOMMENDED_EPOCHS = 30  # passes over the primitives: the recipe behind the policy's defaults
 RECOMMENDED_BATCH_SIZE = 1024
 
 

@@ -139,11 +139,13 @@ def test_no_nan_with_zero_variance_dims_after_normalisation():
 
 def _recipe_module():
     import importlib.util
+    import sys
     from pathlib import Path
 
     path = Path(__file__).resolve().parents[1] / "benchmarks" / "segmenter_recipe.py"
     spec = importlib.util.spec_from_file_location("segmenter_recipe", path)
     mod = importlib.util.module_from_spec(spec)
+    sys.modules.setdefault(spec.name, mod)  # dataclasses look their module up here
     spec.loader.exec_module(mod)
     return mod
 

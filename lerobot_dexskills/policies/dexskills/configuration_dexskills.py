@@ -85,7 +85,7 @@ class DexSkillsConfig(PreTrainedConfig):
 
     Optimiser: AdamW (`optimizer_lr`, `optimizer_weight_decay`, `optimizer_grad_clip_norm`), cosine
     decay with warm-up (`scheduler_warmup_steps`, `scheduler_decay_steps`, `scheduler_decay_lr`); the
-    defaults are the recipe for 15 epochs of the release's primitives at batch 1024 (about one epoch
+    defaults are the recipe for 30 epochs of the release's primitives at batch 1024 (about one epoch
     of warm-up), chosen on held-out development recordings only (README, "Segmentation results").
     """
 
@@ -125,7 +125,7 @@ class DexSkillsConfig(PreTrainedConfig):
     optimizer_weight_decay: float = 1e-4
     optimizer_grad_clip_norm: float = 1.0
     scheduler_warmup_steps: int = 20
-    scheduler_decay_steps: int = 280
+    scheduler_decay_steps: int = 558
     scheduler_decay_lr: float = 1e-6
 
     normalization_mapping: dict[str, NormalizationMode] = field(
