@@ -22,6 +22,9 @@ LH_18) and at held-out primitive demonstrations (`--holdout`); the test recordin
 (LH_4, LH_7, LH_10, LH_15, LH_20) are for reporting. No checkpoint selection: the model
 after the last epoch is scored.
 
+A research bench beside the policy (same network, same metrics, a faster loop without the
+skill bank); the policy's defaults carry the recipe it found.
+
 Examples:
     python benchmarks/segmenter_recipe.py --variant dexskills --seeds 0 1 2
     python benchmarks/segmenter_recipe.py --variant all --seeds 0       # Table III
@@ -34,7 +37,6 @@ import argparse
 import json
 import math
 import re
-import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,28 +46,19 @@ import pandas as pd
 import torch
 import torch.nn.functional as F
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from lerobot_dexskills.evaluation.metrics import pooled_and_per_episode  # noqa: E402
-from lerobot_dexskills.evaluation.smoothing import smooth_offline  # noqa: E402
-from lerobot_dexskills.policies.dexskills.segmenter import HapticSegmenter  # noqa: E402
-from lerobot_dexskills.skills import NUM_SKILLS, SKILLS  # noqa: E402
+from lerobot_dexskills.evaluation.metrics import pooled_and_per_episode
+from lerobot_dexskills.evaluation.paper import DEV_RECORDINGS, TEST_RECORDINGS
+from lerobot_dexskills.evaluation.paper import TABLE_III as PAPER
+from lerobot_dexskills.evaluation.smoothing import smooth_offline
+from lerobot_dexskills.policies.dexskills.segmenter import HapticSegmenter
+from lerobot_dexskills.skills import NUM_SKILLS
 
-DEV = ("LH_1", "LH_6", "LH_9", "LH_12", "LH_18")
-TEST = ("LH_4", "LH_7", "LH_10", "LH_15", "LH_20")
+DEV, TEST = DEV_RECORDINGS, TEST_RECORDINGS
 OFFSETS_IN = (-4, -2, 0)  # input window frames relative to t
 OFFSETS_NEXT = (-2, 0, 2)  # the window 0.1 s later
 LOGCOV = slice(71, 83)  # feature dims that cannot be recomputed for new recordings
 
-# Paper Table III: accuracy, precision, recall, f1, mean IoU.
-PAPER = {
-    "dexskills": (0.91, 0.89, 0.85, 0.87, 0.79),
-    "pretrained_ae": (0.83, 0.81, 0.76, 0.76, 0.64),
-    "recovery_ae": (0.73, 0.64, 0.66, 0.63, 0.56),
-    "encoder_ld": (0.83, 0.80, 0.76, 0.75, 0.63),
-    "raw_state": (0.35, 0.40, 0.37, 0.34, 0.23),
-    "features_only": (0.76, 0.77, 0.69, 0.69, 0.55),
-}
-VARIANTS = tuple(PAPER)
+VARIANTS = tuple(PAPER)  # the policy's variant names
 FRAME_KEYS = ("accuracy", "precision", "recall", "f1", "mean_iou")
 
 
@@ -176,7 +169,7 @@ class Channels:
 class Recipe:
     """The training recipe; defaults are the recipe chosen on the dev recordings."""
 
-    epochs: int = 15
+    epochs: int = 30
     batch_size: int = 1024
     lr: float = 2e-3
     weight_decay: float = 1e-4
@@ -260,10 +253,10 @@ VARIANT_SPEC = {
     # variant: (use_feat, use_state, target, use_decoder, training)
     "dexskills": (True, True, "next", True, "joint"),
     "pretrained_ae": (True, True, "next", True, "two_stage"),
-    "recovery_ae": (True, True, "same", True, "joint"),
-    "encoder_ld": (True, True, None, False, "joint"),
-    "raw_state": (False, True, "next", True, "joint"),
-    "features_only": (True, False, "next", True, "joint"),
+    "feature_recovery": (True, True, "same", True, "joint"),
+    "feature_encoder": (True, True, None, False, "joint"),
+    "raw_haptic": (False, True, "next", True, "joint"),
+    "calculated_features": (True, False, "next", True, "joint"),
 }
 
 
@@ -420,7 +413,8 @@ def fmt(vals: list[float]) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data-root", type=Path, default=Path("/tmp/out2"))
+    ap.add_argument("--data-root", type=Path, default=Path("outputs/converted"),
+                    help="folder holding the converted primitives/ and long_horizon/ (./run pipeline writes outputs/converted)")
     ap.add_argument("--variant", default="dexskills", help=f"one of {VARIANTS}, a comma list, or 'all'")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--holdout", type=float, default=0.0, help="fraction of primitive demos held out per skill")
