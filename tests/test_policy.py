@@ -173,13 +173,3 @@ def test_zero_variance_dims_stay_finite_after_normalisation():
     out = pre(obs)
     torch.testing.assert_close(out["observation.state"], obs["observation.state"])  # mean 0, std 1 / guarded dims
     torch.testing.assert_close(out["observation.haptic_features"], obs["observation.haptic_features"])
-
-
-def test_online_fast_path_matches_eager_and_follows_weight_updates():
-    policy = DexSkillsPolicy(tiny_config(mode="recognise")).eval()
-    x = torch.randn(3, policy.segmenter.input_dim)
-    torch.testing.assert_close(policy._online_logits(x), policy._classify(x)[0])
-    with torch.no_grad():
-        policy.segmenter.label_head.bias.add_(1.0)  # a weight update invalidates the trace
-    torch.testing.assert_close(policy._online_logits(x), policy._classify(x)[0])
-    assert not any("_trace" in k for k in policy.state_dict())

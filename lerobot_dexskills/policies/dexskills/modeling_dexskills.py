@@ -108,7 +108,6 @@ class DexSkillsPolicy(PreTrainedPolicy):
         self.register_buffer("train_step", torch.zeros((), dtype=torch.long))
         self.register_buffer("skill_duration_s", _median_durations(dataset_meta, config.fps))
         self.faults = 0
-        object.__setattr__(self, "_trace_key", None)
         self.reset()
 
     @classmethod
@@ -243,22 +242,6 @@ class DexSkillsPolicy(PreTrainedPolicy):
         features = self.segmenter.label_trunk(self.segmenter.encode(x))
         return self.segmenter.label_head(features), features
 
-    def _online_logits(self, x: Tensor) -> Tensor:
-        """`_classify`'s logits through a frozen TorchScript trace (about half the per-call cost:
-        no Python module dispatch). Rebuilt whenever a weight or the device changes; eager in training."""
-        if self.training:
-            return self._classify(x)[0]
-        params = list(self.segmenter.parameters())
-        key = (x.device, x.dtype, tuple(p._version for p in params))
-        if self._trace_key != key:
-            seg = self.segmenter
-            head = nn.Sequential(seg.encoder, seg.residual, seg.label_trunk, seg.label_head).eval()
-            with torch.no_grad():
-                # kept out of the module tree (not a submodule, not in the state dict)
-                object.__setattr__(self, "_trace", torch.jit.freeze(torch.jit.trace(head, x[:1])))
-            object.__setattr__(self, "_trace_key", key)
-        return self._trace(x)
-
     # -- acting ------------------------------------------------------------------------------
     def reset(self) -> None:
         """Forget history, plans and smoothing (LeRobot calls it at every episode start)."""
@@ -329,7 +312,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
             self._history = torch.cat([self._history[:, -keep:], frame.unsqueeze(1)], dim=1)
         window = self._window_from_history()
         window = torch.where(torch.isfinite(window), window, torch.zeros_like(window))
-        probs = self._online_logits(window).softmax(-1)
+        probs = self._classify(window)[0].softmax(-1)
         recognised, confidence = self._smoother.update(probs.cpu().numpy())
 
         if cfg.mode == "recognise":
