@@ -173,3 +173,17 @@ def test_zero_variance_dims_stay_finite_after_normalisation():
     out = pre(obs)
     torch.testing.assert_close(out["observation.state"], obs["observation.state"])  # mean 0, std 1 / guarded dims
     torch.testing.assert_close(out["observation.haptic_features"], obs["observation.haptic_features"])
+
+
+def test_online_classifier_matches_eager_and_follows_weight_updates():
+    policy = DexSkillsPolicy(tiny_config(mode="recognise")).eval()
+    x = torch.randn(3, policy.segmenter.input_dim)
+    torch.testing.assert_close(policy._online_classifier(x), policy._classify(x)[0])
+    with torch.no_grad():
+        policy.segmenter.label_head.bias.add_(1.0)  # an in-place update, as an optimiser step makes
+    torch.testing.assert_close(policy._online_classifier(x), policy._classify(x)[0])
+    policy.load_state_dict(DexSkillsPolicy(tiny_config(mode="recognise")).state_dict())
+    torch.testing.assert_close(policy._online_classifier(x), policy._classify(x)[0])
+    assert policy.segmenter.training is False and not any("online" in k for k in policy.state_dict())
+    with pytest.raises(RuntimeError, match="eval mode"):
+        policy.train()._online_classifier(x)

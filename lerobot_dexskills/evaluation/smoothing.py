@@ -84,6 +84,7 @@ class CausalSmoother:
         elif self._cum is not None:
             idx = np.asarray(rows)
             self._cum[idx] = 0.0
+            self._ring[:, idx] = 0.0
             self._steps[idx] = 0
 
     def update(self, probs: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
@@ -101,7 +102,7 @@ class CausalSmoother:
         rows = np.arange(len(p))
         slot = self._steps % self.window
         self._cum += p
-        sums = np.where((self._steps >= self.window)[:, None], self._cum - self._ring[slot, rows], self._cum)
+        sums = self._cum - self._ring[slot, rows]  # the ring starts at 0: x - 0.0 == x, bit for bit
         self._ring[slot, rows] = self._cum
         self._steps += 1
         return _decide(sums, np.minimum(self._steps, self.window).astype(np.float64))

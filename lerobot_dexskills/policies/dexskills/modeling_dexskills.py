@@ -35,7 +35,7 @@ from lerobot_dexskills.layout import FEATURE_DIM
 from lerobot_dexskills.policies.dexskills.configuration_dexskills import (
     ENV_STATE, HAPTIC_FEATURES, STATE, DexSkillsConfig,
 )
-from lerobot_dexskills.policies.dexskills.segmenter import MLP, HapticSegmenter
+from lerobot_dexskills.policies.dexskills.segmenter import MLP, FrozenClassifier, HapticSegmenter
 from lerobot_dexskills.skills import NUM_SKILLS, SKILLS, parse_skill_sequence
 
 _SKILL_BY_NAME = {s.name: s.index for s in SKILLS}
@@ -58,10 +58,16 @@ class SkillBank(nn.Module):
         super().__init__()
         self.mlps = nn.ModuleList(MLP(in_dim, [*hidden_dims, out_dim], final_activation=False) for _ in range(num_skills))
 
-    def forward(self, obs: Tensor, skills: Tensor) -> Tensor:
+    def forward(self, obs: Tensor, skills: Tensor | np.ndarray) -> Tensor:
+        """Actions [B, out_dim] of observations [B, in_dim], row i by the MLP of skill `skills[i]`."""
+        ids = skills.cpu().numpy() if isinstance(skills, Tensor) else np.asarray(skills)
+        present = np.unique(ids)
+        if len(present) == 1:  # the usual case when acting: no gather / scatter
+            return self.mlps[int(present[0])](obs)
+        rows_of = torch.as_tensor(ids, device=obs.device)
         out = obs.new_empty(obs.shape[0], self.mlps[0].out_dim)
-        for s in skills.unique().tolist():
-            rows = skills == s
+        for s in present.tolist():
+            rows = rows_of == s
             out[rows] = self.mlps[s](obs[rows])
         return out
 
@@ -108,6 +114,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         self.register_buffer("train_step", torch.zeros((), dtype=torch.long))
         self.register_buffer("skill_duration_s", _median_durations(dataset_meta, config.fps))
         self.faults = 0
+        self._online_classifier = FrozenClassifier(self.segmenter)  # a plain attribute: not in the state dict
         self.reset()
 
     @classmethod
@@ -299,20 +306,24 @@ class DexSkillsPolicy(PreTrainedPolicy):
         cfg = self.config
         n = batch[STATE].shape[0]
         obs = {k: batch[k].unsqueeze(1) for k in cfg.input_features}
-        finite = torch.stack([torch.isfinite(v).all(-1).squeeze(1) for v in obs.values()]).all(0)
+        finite = torch.cat([batch[k] for k in cfg.input_features], dim=-1).isfinite().all(-1)
+        all_finite = bool(finite.all())
         frame = self._frame(obs, 0)
         if self._history is None:
-            self._history = frame.unsqueeze(1)
+            # Non-finite values of a first frame enter as 0 (the training mean); later bad frames
+            # repeat the row's last frame, so the history, hence every window, stays finite.
+            self._history = frame.nan_to_num(0.0, 0.0, 0.0).unsqueeze(1)
             self._last_action = frame.new_zeros(n, self.action_dim)
             if cfg.mode == "plan":
                 self._start_plans(batch, n)
         else:
-            frame = torch.where(finite[:, None], frame, self._history[:, -1])  # a bad frame never enters history
+            if not all_finite:
+                frame = torch.where(finite[:, None], frame, self._history[:, -1])
             keep = -cfg.input_indices[0]
             self._history = torch.cat([self._history[:, -keep:], frame.unsqueeze(1)], dim=1)
         window = self._window_from_history()
-        window = torch.where(torch.isfinite(window), window, torch.zeros_like(window))
-        probs = self._classify(window)[0].softmax(-1)
+        logits = self._classify(window)[0] if self.training else self._online_classifier(window)
+        probs = logits.softmax(-1)
         recognised, confidence = self._smoother.update(probs.cpu().numpy())
 
         if cfg.mode == "recognise":
@@ -324,9 +335,10 @@ class DexSkillsPolicy(PreTrainedPolicy):
                 self._auto_transition(recognised, confidence)
                 skills = np.array([self._plan[r][self._plan_pos[r]] for r in range(n)])
         bank_obs = torch.cat([batch[k] for k in self.bank_keys], dim=-1)
-        bank_obs = torch.where(torch.isfinite(bank_obs), bank_obs, torch.zeros_like(bank_obs))
-        action = self.skill_bank(bank_obs, torch.as_tensor(skills, device=bank_obs.device))
-        if not finite.all():
+        if not all_finite:
+            bank_obs = bank_obs.nan_to_num(0.0, 0.0, 0.0)
+        action = self.skill_bank(bank_obs, skills)
+        if not all_finite:
             self.faults += int((~finite).sum())
             logging.warning("dexskills: %d observation row(s) with NaN/Inf; holding the last safe action", int((~finite).sum()))
             action = torch.where(finite[:, None], action, self._last_action)
