@@ -176,6 +176,7 @@ class Recipe:
     schedule: str = "cosine"  # "cosine" | "constant"
     warmup_epochs: float = 1.0
     dropout: float = 0.2
+    pretrain_dropout: float = 0.0  # pretrained_ae: dropout in the autoencoder (label decoder: `dropout`)
     activation: str = "relu"
     norm: str | None = "layer"  # "layer" | "batch" | None ("none" on the CLI)
     label_smoothing: float = 0.1
@@ -396,7 +397,8 @@ def run_one(prim: Frames, lh: Frames, variant: str, r: Recipe, seed: int, holdou
     idx = np.flatnonzero(centre_mask)
     d_in = data.x.shape[1]
     model = HapticSegmenter(d_in, d_in, NUM_SKILLS, dropout=r.dropout, activation=r.activation, norm=r.norm,
-                            use_decoder=use_decoder)
+                            use_decoder=use_decoder,
+                            autoencoder_dropout=r.pretrain_dropout if variant == "pretrained_ae" else None)
     wall = train(model, data, idx, r, variant, seed, log_every)
     res = evaluate(model, data)
     res["wall_s"] = wall

@@ -187,3 +187,15 @@ def test_online_classifier_matches_eager_and_follows_weight_updates():
     assert policy.segmenter.training is False and not any("online" in k for k in policy.state_dict())
     with pytest.raises(RuntimeError, match="eval mode"):
         policy.train()._online_classifier(x)
+
+
+def test_pretrained_ae_trains_its_autoencoder_without_dropout():
+    def rates(module):
+        return {m.p for m in module.modules() if isinstance(m, torch.nn.Dropout)}
+
+    pae = DexSkillsPolicy(tiny_config(variant="pretrained_ae", dropout=0.2)).segmenter
+    assert rates(pae.encoder) == rates(pae.residual) == rates(pae.decoder) == set() and rates(pae.label_trunk) == {0.2}
+    joint = DexSkillsPolicy(tiny_config(variant="dexskills", dropout=0.2)).segmenter
+    assert rates(joint.encoder) == rates(joint.decoder) == rates(joint.label_trunk) == {0.2}
+    with pytest.raises(ValueError, match="pretrain_dropout must be in"):
+        tiny_config(variant="pretrained_ae", pretrain_dropout=1.0)

@@ -62,6 +62,9 @@ class DexSkillsConfig(PreTrainedConfig):
         reconstruction_weight / classification_weight: weights of MSE(target window) and CE(skill).
         pretrain_steps: for `pretrained_ae`, optimiser steps of AE-only training before the label
             decoder is trained alone on the frozen encoder (the step counter is saved in checkpoints).
+        pretrain_dropout: for `pretrained_ae`, dropout in the autoencoder (`dropout` still applies to
+            the label decoder). 0: an autoencoder trained without labels under dropout keeps little
+            skill information in its latent (README, "Segmentation results").
         excluded_feature_dims: haptic feature dims never fed to the segmenter (default: the
             triu(log cov) terms 71-82, which cannot be recomputed for new recordings).
         normalization_std_floor: dims whose training standard deviation is below it are only centred
@@ -106,6 +109,7 @@ class DexSkillsConfig(PreTrainedConfig):
     reconstruction_weight: float = 1.0
     classification_weight: float = 1.0
     pretrain_steps: int = 1000
+    pretrain_dropout: float = 0.0
     excluded_feature_dims: tuple[int, ...] = tuple(range(71, 83))
     normalization_std_floor: float = 1e-2
 
@@ -160,6 +164,8 @@ class DexSkillsConfig(PreTrainedConfig):
             raise ValueError(f"excluded_feature_dims must lie in 0..{FEATURE_DIM - 1}, got {self.excluded_feature_dims}")
         if self.segmenter_norm not in (None, "layer", "batch"):
             raise ValueError(f"segmenter_norm must be 'layer', 'batch' or None, got {self.segmenter_norm!r}")
+        if not (0.0 <= self.dropout < 1.0 and 0.0 <= self.pretrain_dropout < 1.0):
+            raise ValueError(f"dropout and pretrain_dropout must be in [0, 1), got {self.dropout}, {self.pretrain_dropout}")
         if self.normalization_std_floor <= 0:
             raise ValueError("normalization_std_floor must be positive")
         if not 0 < self.min_skill_fraction <= self.max_skill_fraction:

@@ -105,6 +105,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
             dropout=config.dropout,
             norm=config.segmenter_norm,
             use_decoder=target is not None,
+            autoencoder_dropout=config.pretrain_dropout if config.variant == "pretrained_ae" else None,
         )
         self.bank_keys = [k for k in (STATE, ENV_STATE) if k in config.input_features]
         bank_in = sum(config.input_features[k].shape[0] for k in self.bank_keys)

@@ -156,6 +156,10 @@ class HapticSegmenter(nn.Module):
             num_classes (the authors' 256-128, i.e. 512-256-128-20 with the latent).
         dropout: dropout probability after every hidden activation (encoder, residual blocks,
             decoder, label decoder); 0 disables it.
+        autoencoder_dropout: dropout in the encoder, residual blocks and decoder only, if not
+            None (`dropout` then applies to the label decoder alone). An autoencoder trained on
+            its own (the "pre-trained AE" baseline) needs 0: with dropout its latent keeps
+            little skill information.
         activation: activation name for every hidden layer (see ACTIVATIONS).
         norm: None, "layer" or "batch" normalisation before every hidden activation.
         latent_activation: apply norm / activation / dropout to the latent projection too
@@ -179,6 +183,7 @@ class HapticSegmenter(nn.Module):
         norm: str | None = None,
         latent_activation: bool = True,
         use_decoder: bool = True,
+        autoencoder_dropout: float | None = None,
     ) -> None:
         super().__init__()
         for name, value in (("input_dim", input_dim), ("num_classes", num_classes), ("latent_dim", latent_dim)):
@@ -191,11 +196,12 @@ class HapticSegmenter(nn.Module):
         self.input_dim, self.target_dim, self.num_classes = input_dim, target_dim, num_classes
         self.latent_dim, self.use_decoder = latent_dim, use_decoder
         kw = {"activation": activation, "dropout": dropout, "norm": norm}
+        ae_kw = {**kw, "dropout": dropout if autoencoder_dropout is None else autoencoder_dropout}
 
-        self.encoder = MLP(input_dim, [*encoder_dims, latent_dim], final_activation=latent_activation, **kw)
-        self.residual = nn.Sequential(*(ResidualBlock(latent_dim, **kw) for _ in range(n_residual_blocks)))
+        self.encoder = MLP(input_dim, [*encoder_dims, latent_dim], final_activation=latent_activation, **ae_kw)
+        self.residual = nn.Sequential(*(ResidualBlock(latent_dim, **ae_kw) for _ in range(n_residual_blocks)))
         self.decoder = (
-            MLP(latent_dim, [*reversed(list(encoder_dims)), target_dim], final_activation=False, **kw)
+            MLP(latent_dim, [*reversed(list(encoder_dims)), target_dim], final_activation=False, **ae_kw)
             if use_decoder
             else None
         )
