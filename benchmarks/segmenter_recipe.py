@@ -183,8 +183,8 @@ class Recipe:
     class_weighting: bool = False  # inverse-frequency CE weights
     mse_weight: float = 1.0
     input_noise: float = 0.1  # iid Gaussian on normalised inputs
-    offset_noise: float = 0.15  # Gaussian offset per sample and dim, shared by the window's frames
-    scale_noise: float = 0.0  # per sample and dim multiplicative jitter (1 + N(0, s)), shared by frames
+    offset_noise: float = 0.3  # Gaussian offset per sample and dim, shared by the window's frames
+    scale_noise: float = 0.1  # per sample and dim multiplicative jitter (1 + N(0, s)), shared by frames
     std_floor: float = 1e-3
     drop_logcov: bool = True
     grad_clip: float = 1.0

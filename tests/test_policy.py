@@ -57,7 +57,7 @@ def test_fps_is_checked_against_the_dataset():
 @pytest.mark.parametrize("variant", ["dexskills", "pretrained_ae", "feature_recovery", "feature_encoder", "raw_haptic", "calculated_features"])
 def test_every_variant_trains_and_logs_its_parts(variant):
     torch.manual_seed(0)
-    policy = DexSkillsPolicy(tiny_config(variant=variant, pretrain_steps=2, dropout=0.0, input_noise_std=0.0, offset_noise_std=0.0))
+    policy = DexSkillsPolicy(tiny_config(variant=variant, pretrain_steps=2, dropout=0.0, input_noise_std=0.0, offset_noise_std=0.0, scale_noise_std=0.0))
     opt = torch.optim.Adam(policy.parameters(), lr=1e-2)
     batch = train_batch(tasks=["reach", "grasp"] * 4)
     losses = []
@@ -199,3 +199,15 @@ def test_pretrained_ae_trains_its_autoencoder_without_dropout():
     assert rates(joint.encoder) == rates(joint.decoder) == rates(joint.label_trunk) == {0.2}
     with pytest.raises(ValueError, match="pretrain_dropout must be in"):
         tiny_config(variant="pretrained_ae", pretrain_dropout=1.0)
+
+
+def test_session_shift_augmentation_is_shared_by_every_frame_of_input_and_target():
+    policy = DexSkillsPolicy(tiny_config(offset_noise_std=0.3, scale_noise_std=0.1, input_noise_std=0.0))
+    frame = torch.randn(64, policy.frame_dim)
+    x = frame.repeat(1, len(policy.config.input_indices))
+    shifted, target = policy._augment(x, x.clone())
+    torch.testing.assert_close(shifted, target)
+    frames = shifted.view(64, -1, policy.frame_dim)
+    torch.testing.assert_close(frames[:, 0], frames[:, -1])  # one shift per window, not per frame
+    gain = (frames[:, 0] - frames[:, 0].mean(0)).std() / (frame - frame.mean(0)).std()
+    assert not torch.allclose(shifted, x) and 0.8 < gain < 1.3

@@ -54,9 +54,10 @@ class DexSkillsConfig(PreTrainedConfig):
         segmenter_norm: normalisation before every hidden activation of the segmenter (`layer`,
             `batch` or None); LayerNorm made training stable and generalised best across sessions.
         dropout: dropout after every hidden activation of the segmenter.
-        offset_noise_std: std of a random offset per training window and dim (normalised units),
-            the same for every frame of the input and target windows: it simulates the shift
-            between recording sessions, the main error source on unseen recordings.
+        offset_noise_std / scale_noise_std: std of a random offset and of a random relative gain
+            per training window and dim (normalised units), the same for every frame of the input
+            and target windows: they simulate the shift between recording sessions, the main error
+            source on unseen recordings.
         input_noise_std: i.i.d. Gaussian noise added to the input window only in training.
         label_smoothing: cross-entropy label smoothing.
         reconstruction_weight / classification_weight: weights of MSE(target window) and CE(skill).
@@ -103,7 +104,8 @@ class DexSkillsConfig(PreTrainedConfig):
     label_decoder_dims: tuple[int, ...] = (256, 128)
     segmenter_norm: str | None = "layer"
     dropout: float = 0.2
-    offset_noise_std: float = 0.15
+    offset_noise_std: float = 0.3
+    scale_noise_std: float = 0.1
     input_noise_std: float = 0.1
     label_smoothing: float = 0.1
     reconstruction_weight: float = 1.0
@@ -164,6 +166,9 @@ class DexSkillsConfig(PreTrainedConfig):
             raise ValueError(f"excluded_feature_dims must lie in 0..{FEATURE_DIM - 1}, got {self.excluded_feature_dims}")
         if self.segmenter_norm not in (None, "layer", "batch"):
             raise ValueError(f"segmenter_norm must be 'layer', 'batch' or None, got {self.segmenter_norm!r}")
+        for name in ("offset_noise_std", "scale_noise_std", "input_noise_std"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not (0.0 <= self.dropout < 1.0 and 0.0 <= self.pretrain_dropout < 1.0):
             raise ValueError(f"dropout and pretrain_dropout must be in [0, 1), got {self.dropout}, {self.pretrain_dropout}")
         if self.normalization_std_floor <= 0:

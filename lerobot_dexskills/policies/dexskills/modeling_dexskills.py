@@ -180,12 +180,18 @@ class DexSkillsPolicy(PreTrainedPolicy):
         return loss, stats
 
     def _augment(self, x: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
-        """A per-window offset shared by every frame of input and target (a session shift), plus
-        i.i.d. noise on the input."""
+        """A per-window gain and offset shared by every frame of input and target (a session
+        shift: `x * (1 + scale) + offset`), plus i.i.d. noise on the input."""
         cfg = self.config
-        offset = cfg.offset_noise_std * torch.randn(x.shape[0], self.frame_dim, device=x.device)
-        x = x + offset.repeat(1, x.shape[1] // self.frame_dim) + cfg.input_noise_std * torch.randn_like(x)
-        return x, target + offset.repeat(1, target.shape[1] // self.frame_dim)
+        b = x.shape[0]
+        gain = 1 + cfg.scale_noise_std * torch.randn(b, self.frame_dim, device=x.device)
+        offset = cfg.offset_noise_std * torch.randn(b, self.frame_dim, device=x.device)
+
+        def shift(w: Tensor) -> Tensor:
+            frames = w.shape[1] // self.frame_dim
+            return w * gain.repeat(1, frames) + offset.repeat(1, frames)
+
+        return shift(x) + cfg.input_noise_std * torch.randn_like(x), shift(target)
 
     def _labels(self, batch: dict) -> Tensor:
         tasks = batch.get("task")
