@@ -185,6 +185,7 @@ class Recipe:
     input_noise: float = 0.1  # iid Gaussian on normalised inputs
     offset_noise: float = 0.3  # Gaussian offset per sample and dim, shared by the window's frames
     scale_noise: float = 0.1  # per sample and dim multiplicative jitter (1 + N(0, s)), shared by frames
+    dim_dropout: float = 0.0  # per sample, each dim of the input window's frames set to 0 (the mean) with this probability
     std_floor: float = 1e-3
     drop_logcov: bool = True
     grad_clip: float = 1.0
@@ -230,6 +231,9 @@ def augment(x: torch.Tensor, y: torch.Tensor | None, frame_w: int, r: Recipe, g:
             y = ys.reshape(b, -1)
     if r.input_noise > 0:
         x = x + torch.randn(x.shape, generator=g) * r.input_noise
+    if r.dim_dropout > 0:
+        keep = (torch.rand(b, 1, frame_w, generator=g) >= r.dim_dropout).float()
+        x = (x.view(b, 3, frame_w) * keep).reshape(b, -1)
     return x, y
 
 
