@@ -185,6 +185,7 @@ class Recipe:
     input_noise: float = 0.1  # iid Gaussian on normalised inputs
     offset_noise: float = 0.3  # Gaussian offset per sample and dim, shared by the window's frames
     scale_noise: float = 0.1  # per sample and dim multiplicative jitter (1 + N(0, s)), shared by frames
+    ema_decay: float = 0.0  # > 0: score an exponential moving average of the weights (per step)
     dim_dropout: float = 0.0  # per sample, each dim of the input window's frames set to 0 (the mean) with this probability
     std_floor: float = 1e-3
     drop_logcov: bool = True
@@ -305,6 +306,9 @@ def train(model: HapticSegmenter, data: Data, idx: np.ndarray, r: Recipe, varian
     n = len(idx)
     steps_per_epoch = math.ceil(n / r.batch_size)
 
+    ema = (torch.optim.swa_utils.AveragedModel(model, multi_avg_fn=torch.optim.swa_utils.get_ema_multi_avg_fn(r.ema_decay))
+           if r.ema_decay > 0 else None)
+
     def run_stage(params, epochs: int, use_mse: bool, use_ce: bool, frozen_encoder: bool) -> None:
         opt = torch.optim.AdamW(params, lr=r.lr, weight_decay=r.weight_decay)
         total, warm = epochs * steps_per_epoch, int(r.warmup_epochs * steps_per_epoch)
@@ -337,6 +341,8 @@ def train(model: HapticSegmenter, data: Data, idx: np.ndarray, r: Recipe, varian
                 if r.grad_clip > 0:
                     torch.nn.utils.clip_grad_norm_(params, r.grad_clip)
                 opt.step()
+                if ema is not None:
+                    ema.update_parameters(model)
                 step += 1
                 tot += loss.item()
             if log_every and (ep + 1) % log_every == 0:
@@ -351,6 +357,8 @@ def train(model: HapticSegmenter, data: Data, idx: np.ndarray, r: Recipe, varian
         run_stage(list(model.label_decoder_parameters()), r.epochs, use_mse=False, use_ce=True, frozen_encoder=True)
     else:
         run_stage(list(model.parameters()), r.epochs, use_mse=use_decoder, use_ce=True, frozen_encoder=False)
+    if ema is not None:
+        model.load_state_dict(ema.module.state_dict())
     return time.perf_counter() - t0
 
 
