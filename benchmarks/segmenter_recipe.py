@@ -29,6 +29,8 @@ Examples:
     python benchmarks/segmenter_recipe.py --variant dexskills --seeds 0 1 2
     python benchmarks/segmenter_recipe.py --variant all --seeds 0       # Table III
     python benchmarks/segmenter_recipe.py --drop-logcov 0 --seeds 0     # keep dims 71-82
+    python benchmarks/segmenter_recipe.py --speed-prob 0.5 --seeds 0 1 2 --splits dev   # speed jitter
+    python benchmarks/segmenter_recipe.py --seeds 0 1 2 --ensemble      # + the 3 seeds' mean probabilities
 """
 
 from __future__ import annotations
@@ -57,6 +59,7 @@ DEV, TEST = DEV_RECORDINGS, TEST_RECORDINGS
 OFFSETS_IN = (-4, -2, 0)  # input window frames relative to t
 OFFSETS_NEXT = (-2, 0, 2)  # the window 0.1 s later
 LOGCOV = slice(71, 83)  # feature dims that cannot be recomputed for new recordings
+VELOCITY_DIMS = np.r_[3:6, 9:12, 43:71]  # feature dims that scale with the speed of a motion
 
 VARIANTS = tuple(PAPER)  # the policy's variant names
 FRAME_KEYS = ("accuracy", "precision", "recall", "f1", "mean_iou")
@@ -187,6 +190,9 @@ class Recipe:
     scale_noise: float = 0.1  # per sample and dim multiplicative jitter (1 + N(0, s)), shared by frames
     ema_decay: float = 0.0  # > 0: score an exponential moving average of the weights (per step)
     dim_dropout: float = 0.0  # per sample, each dim of the input window's frames set to 0 (the mean) with this probability
+    speed_prob: float = 0.0  # per sample, probability of a window at another speed (frame stride from `speed_strides`)
+    speed_strides: str = "1,3"  # alternative frame strides (the recorded one is 2): 1 = half speed, 3 = 1.5x
+    speed_scale_velocity: bool = True  # scale the velocity dims with the speed
     std_floor: float = 1e-3
     drop_logcov: bool = True
     grad_clip: float = 1.0
@@ -274,6 +280,8 @@ class Data:
     demo: np.ndarray
     lh: dict[str, tuple[np.ndarray, np.ndarray]]  # key -> (windows, labels)
     frame_w: int
+    speed_x: list[np.ndarray] = field(default_factory=list)  # per alternative stride: input windows
+    speed_y: list[np.ndarray] = field(default_factory=list)  # ... and their targets
 
 
 def build_data(prim: Frames, lh: Frames, ch: Channels, recipe: Recipe, train_mask: np.ndarray) -> Data:
@@ -288,7 +296,23 @@ def build_data(prim: Frames, lh: Frames, ch: Channels, recipe: Recipe, train_mas
     for ep, key in lh.keys.items():
         c = np.flatnonzero(lh.episode == ep)
         out[key] = (to_frame_major(ch.windows(lh, window_rows(lh.episode, c, OFFSETS_IN, clamp=True)), ch), lh.label[c])
-    return Data(x, y, prim.label[centre], prim.episode[centre], out, ch.frame_width())
+    data = Data(x, y, prim.label[centre], prim.episode[centre], out, ch.frame_width())
+    if recipe.speed_prob > 0:
+        for stride in parse_dims(recipe.speed_strides):
+            fast = speed_scaled(prim, stride / 2 if recipe.speed_scale_velocity else 1.0)
+            rin = window_rows(prim.episode, centre, (-2 * stride, -stride, 0), clamp=True)
+            rnext = window_rows(prim.episode, centre, (-stride, 0, stride), clamp=True)
+            data.speed_x.append(to_frame_major(ch.windows(fast, rin), ch))
+            data.speed_y.append(to_frame_major(ch.windows(fast, rnext), ch))
+    return data
+
+
+def speed_scaled(fr: Frames, k: float) -> Frames:
+    """The frames as if every motion ran k times faster: velocity dims scaled by k (poses
+    and touch unchanged; the window's stride supplies the faster motion)."""
+    feat = fr.feat.copy()
+    feat[:, VELOCITY_DIMS] *= k
+    return Frames(fr.state, feat, fr.label, fr.episode, fr.sample, fr.keys)
 
 
 def train(model: HapticSegmenter, data: Data, idx: np.ndarray, r: Recipe, variant: str, seed: int,
@@ -298,6 +322,8 @@ def train(model: HapticSegmenter, data: Data, idx: np.ndarray, r: Recipe, varian
     X = torch.from_numpy(data.x[idx])
     Y = torch.from_numpy((data.y_next if target == "next" else data.x)[idx]) if use_decoder else None
     L = torch.from_numpy(data.label[idx])
+    SX = [torch.from_numpy(a[idx]) for a in data.speed_x]
+    SY = [torch.from_numpy((a if target == "next" else sx)[idx]) for a, sx in zip(data.speed_y, data.speed_x)]
     weight = None
     if r.class_weighting:
         counts = np.bincount(data.label[idx], minlength=NUM_SKILLS).astype(np.float64)
@@ -321,7 +347,15 @@ def train(model: HapticSegmenter, data: Data, idx: np.ndarray, r: Recipe, varian
             tot = 0.0
             for b in range(steps_per_epoch):
                 bi = perm[b * r.batch_size:(b + 1) * r.batch_size]
-                xb, yb = augment(X[bi], Y[bi] if Y is not None else None, data.frame_w, r, g)
+                xb, yb = X[bi], Y[bi] if Y is not None else None
+                if SX:  # swap in windows at another speed
+                    pick = torch.rand(len(bi), generator=g)
+                    for j, (sx, sy) in enumerate(zip(SX, SY)):
+                        m = (pick >= j * r.speed_prob / len(SX)) & (pick < (j + 1) * r.speed_prob / len(SX))
+                        xb = torch.where(m[:, None], sx[bi], xb)
+                        if yb is not None:
+                            yb = torch.where(m[:, None], sy[bi], yb)
+                xb, yb = augment(xb, yb, data.frame_w, r, g)
                 for pg in opt.param_groups:
                     pg["lr"] = lr_at(step, total, warm, r.lr, r.schedule)
                 if frozen_encoder:
@@ -371,11 +405,14 @@ def predict_probs(model: HapticSegmenter, x: np.ndarray) -> np.ndarray:
     return torch.cat(out).numpy()
 
 
-def evaluate(model: HapticSegmenter, data: Data, window: int = 30) -> dict[str, dict]:
-    preds = {}
-    for key, (x, y) in data.lh.items():
-        labels, _ = smooth_offline(predict_probs(model, x), window)
-        preds[key] = (y, labels)
+def recording_probs(model: HapticSegmenter, data: Data) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """Per recording: (unsmoothed softmax [T, 20], ground-truth labels [T])."""
+    return {key: (predict_probs(model, x), y) for key, (x, y) in data.lh.items()}
+
+
+def score(probs: dict[str, tuple[np.ndarray, np.ndarray]], window: int = 30) -> dict[str, dict]:
+    """The pinned protocol on per-recording probabilities: pooled metrics per split."""
+    preds = {key: (y, smooth_offline(p, window)[0]) for key, (p, y) in probs.items()}
     res = {}
     for name, keys in (("test", TEST), ("dev", DEV), ("all", DEV + TEST)):
         sel = {k: preds[k] for k in keys if k in preds}
@@ -412,8 +449,10 @@ def run_one(prim: Frames, lh: Frames, variant: str, r: Recipe, seed: int, holdou
                             use_decoder=use_decoder,
                             autoencoder_dropout=r.pretrain_dropout if variant == "pretrained_ae" else None)
     wall = train(model, data, idx, r, variant, seed, log_every)
-    res = evaluate(model, data)
+    probs = recording_probs(model, data)
+    res = score(probs)
     res["wall_s"] = wall
+    res["probs"] = probs
     if holdout > 0:
         held = np.flatnonzero(~centre_mask)
         p = predict_probs(model, data.x[held]).argmax(1)
@@ -436,6 +475,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--json", type=Path, default=None, help="append one JSON line per run here")
     ap.add_argument("--tag", default="")
     ap.add_argument("--splits", default="dev,test,all", help="splits printed (comma list); use 'dev' while choosing")
+    ap.add_argument("--ensemble", action="store_true", help="also score the mean of the seeds' probabilities")
     defaults = Recipe()
     for name, val in vars(defaults).items():
         kind = type(val) if val is not None else str
@@ -468,8 +508,14 @@ def main(argv: list[str] | None = None) -> None:
             if args.json:
                 with args.json.open("a") as fh:
                     fh.write(json.dumps({"tag": args.tag, "variant": variant, "seed": seed,
-                                         "recipe": vars(recipe), **res}) + "\n")
+                                         "recipe": vars(recipe), **{k: v for k, v in res.items() if k != "probs"}}) + "\n")
         rows.append((variant, runs))
+        if args.ensemble and len(runs) > 1:
+            keys = runs[0]["probs"]
+            mean = {k: (np.mean([r["probs"][k][0] for r in runs], axis=0), keys[k][1]) for k in keys}
+            ens = score(mean)
+            ens["wall_s"] = sum(r["wall_s"] for r in runs)
+            rows.append((f"{variant}+ens{len(runs)}", [ens]))
     print("\nmean ± std over seeds", args.seeds, "(dev = LH_1,6,9,12,18; test = LH_4,7,10,15,20; all includes dev)")
     for split in args.splits.split(","):
         print(f"\n{split:5s} | {'variant':14s} | " + " | ".join(f"{k:11s}" for k in FRAME_KEYS) + " | edit        | wall s")
@@ -479,7 +525,7 @@ def main(argv: list[str] | None = None) -> None:
                   + f" | {fmt([r[split]['edit'] for r in runs]):11s} | {np.mean([r['wall_s'] for r in runs]):.0f}")
     print("\npaper Table III (20 recordings):")
     for variant, _ in rows:
-        print(f"paper | {variant:14s} | " + " | ".join(f"{v:<11.2f}" for v in PAPER[variant]))
+        print(f"paper | {variant:14s} | " + " | ".join(f"{v:<11.2f}" for v in PAPER[variant.split('+')[0]]))
 
 
 if __name__ == "__main__":

@@ -17,6 +17,9 @@ Per frame, at 20 fps:
   vector (3), EE angular velocity (3), unused zeros (3), 4 fingertip poses (position + quaternion, 28),
   4 fingertip "velocities" (28), triu(log cov) of fingertip positions (6) and velocities (6).
   Velocities are the release's: 6-sample lag with the sign reversed, not physical units.
+  Fingertip quaternions are canonical (q and -q are one rotation; the release flips their sign
+  in some frames): each in the hemisphere of a fixed reference per fingertip, and their velocity
+  dims without the spikes of those flips (`lerobot_dexskills.features.canonical_fingertip_quaternions`).
 - `action` (9): the teleoperation command as released (semantics undocumented).
 - `skill.index`: 0-based paper skill index, -1 for unlabelled frames.
 - `release.sample_index`: the released sample whose newest frame this is, -1 for rebuilt edge frames.

@@ -24,6 +24,7 @@ from conversions.primitive_episodes import PrimitiveEpisode, RebuildReport, rebu
 from conversions.release import (
     GROUND_TRUTH_FILE, LONG_HORIZON_DIR, PRIMITIVES_DIR, ReleaseError, load_ground_truth, load_primitive_samples,
 )
+from lerobot_dexskills.features import canonical_fingertip_quaternions
 from lerobot_dexskills.skills import SKILLS
 
 PRIMITIVES, LONG_HORIZON = "primitives", "long_horizon"
@@ -58,15 +59,18 @@ class ConversionResult:
         return "\n".join(lines)
 
 
+# Both write the release's features with canonical fingertip quaternions (see
+# `lerobot_dexskills.features`), the form in which the robot and the simulator compute them.
 def _primitive_frames(ep: PrimitiveEpisode) -> EpisodeFrames:
     n = len(ep)
-    return EpisodeFrames(ep.state, ep.features, ep.action, np.full(n, ep.skill.index), ep.sample_index,
-                         [ep.skill.name] * n, [(ep.skill.name, 0, n)])
+    return EpisodeFrames(ep.state, canonical_fingertip_quaternions(ep.features), ep.action, np.full(n, ep.skill.index),
+                         ep.sample_index, [ep.skill.name] * n, [(ep.skill.name, 0, n)])
 
 
 def _recording_frames(rec: Recording) -> EpisodeFrames:
     n = len(rec.state)
-    return EpisodeFrames(rec.state, rec.features, rec.action, rec.labels, np.arange(n), [rec.description] * n, segments_of(rec.labels))
+    return EpisodeFrames(rec.state, canonical_fingertip_quaternions(rec.features), rec.action, rec.labels, np.arange(n),
+                         [rec.description] * n, segments_of(rec.labels))
 
 
 def check_release_dir(raw_dir: Path) -> None:

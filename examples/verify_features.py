@@ -1,7 +1,8 @@
 """Check `lerobot_dexskills.features` against the released frames and print a table.
 
 Inputs a new recording provides (state, EE rotation vector, fingertip poses) are taken
-from the release; the derived dims are recomputed and compared:
+from the release; the derived dims are recomputed and compared with the released ones in
+the module's output form (fingertip quaternions canonical, `canonical_fingertip_quaternions`):
 
 * long-horizon recordings (`LH_dataset`, time-ordered): frame 0 of consecutive samples is
   the 20 Hz series; every dim is recomputed over the whole recording, samples t >= 6
@@ -21,7 +22,7 @@ import numpy as np
 import torch
 
 from conversions.release import default_release_dir
-from lerobot_dexskills.features import compute_features, raw_from_release
+from lerobot_dexskills.features import canonical_fingertip_quaternions, compute_features, raw_from_release
 from lerobot_dexskills.layout import (
     FEAT_EE_ANGVEL, FEAT_EE_DIR, FEAT_EE_ROTVEC, FEAT_EE_VEL, FEAT_FINGERTIP_POSE, FEAT_FINGERTIP_VEL,
     FEAT_POS_LOGCOV, FEAT_UNUSED, FEAT_VEL_LOGCOV, FEATURE_DIM, STATE_DIM,
@@ -55,12 +56,13 @@ def lh_errors() -> dict[str, np.ndarray]:
     full, start, state_err = [], [], []
     for path in sorted((DATA / "LH_dataset").glob("data_*.pt")):
         state, feat = lh_series(path)
+        released = canonical_fingertip_quaternions(feat.astype(np.float64))  # the module's output form
         # with samples -4..-1 as history, samples 2.. have their full 6-sample history
         _, with_history = compute_features(raw_from_release(state, feat))
-        full.append(np.abs(with_history - feat)[6:])
+        full.append(np.abs(with_history - released)[6:])
         # a fresh start at sample 0 (what a new recording gets): samples 0..5 padded
         new_state, new_feat = compute_features(raw_from_release(state[4:], feat[4:]))
-        start.append(np.abs(new_feat - feat[4:])[:6])
+        start.append(np.abs(new_feat - released[4:])[:6])
         state_err.append(np.abs(new_state - state[4:]))
     return {"full": np.concatenate(full), "start": np.concatenate(start), "state": np.concatenate(state_err)}
 
@@ -77,6 +79,7 @@ def primitive_errors() -> dict[str, np.ndarray]:
         feat = np.zeros((len(s_in), 7, FEATURE_DIM))
         state[:, 0], feat[:, 0] = s_in[:, 2 * STATE_DIM:], f_in[:, 2 * FEATURE_DIM:]
         state[:, 1:], feat[:, 1:] = s_out[:, None, :STATE_DIM], f_out[:, None, :FEATURE_DIM]
+        f_out = canonical_fingertip_quaternions(f_out[:, :FEATURE_DIM].astype(np.float64))
         for w in range(len(s_in)):
             _, new = compute_features(raw_from_release(state[w], feat[w]))
             ee.append(np.abs(new[6, FEAT_EE_VEL] - f_out[w, FEAT_EE_VEL]))

@@ -4,16 +4,24 @@ New recordings (simulated or real) must look like the released frames to models 
 on them, so this module rebuilds the features in the release's layout
 (`lerobot_dexskills.layout`) from 20 Hz raw signals. Two conventions:
 
-* ``"release"`` reproduces the released data, quirks included: velocities are
-  ``-10 * (x[t] - x[t-6])`` (a 6-sample lag, sign reversed, scaled as if the lag were
-  0.1 s), fingertip "velocities" are ``10 * |x[t] - x[t-6]|`` of the 7 pose numbers
-  (so quaternion sign flips give spikes up to 20), the EE direction applies the 0.02
-  dead-band to those scaled values, and tactile norm 1 is a copy of norm 0 (dims 16 and
-  17 are equal in every released frame).
+* ``"release"`` reproduces the released data, quirks included but for one (below):
+  velocities are ``-10 * (x[t] - x[t-6])`` (a 6-sample lag, sign reversed, scaled as if
+  the lag were 0.1 s), fingertip "velocities" are ``10 * |x[t] - x[t-6]|`` of the 7 pose
+  numbers, the EE direction applies the 0.02 dead-band to those scaled values, and
+  tactile norm 1 is a copy of norm 0 (dims 16 and 17 are equal in every released frame).
 * ``"physical"`` uses the same 6-sample lag but SI units and signs: m/s, rad/s (the
   rotation vector of R[t] R[t-6]^-1 over 0.3 s), signed fingertip velocities and the
   quaternion derivative with sign flips removed; the dead-band is 0.02 m/s, as in the
   paper; all four tactile norms are kept.
+
+Fingertip quaternions (both conventions): q and -q are one rotation, but the release's
+quaternions switch sign, all four fingertips at once, between frames of one recording: a
+model reads that as a jump in 16 pose dims and, in the 4.7% of primitive frames (2.6% of
+long-horizon ones) whose 6-sample lag spans a switch, a spike of up to 20 in 16 velocity
+dims. Every frame this module returns is canonical (`canonical_fingertip_quaternions`):
+each quaternion in the hemisphere of a fixed reference orientation per fingertip, and its
+velocity as if no sign had switched. The converted datasets hold the release in this
+form, so recordings of the simulated or real robot match the data a policy was trained on.
 
 Start of a recording: a sample with fewer than 6 samples of history uses the first
 sample as its history, as if the robot rested before recording started (velocity 0 at
@@ -66,6 +74,15 @@ RELEASE_SCALE = 10.0  # the release divides by 0.1 s although 6 samples are 0.3 
 DEAD_BAND = 0.02  # |velocity| below this is direction 0
 COV_EPS = 1e-6  # floor added to the covariance so its log exists when fingertips are still
 _TRIU = np.triu_indices(3)
+# Per fingertip, the principal axis of its quaternions (x, y, z, w) over the release's
+# primitive frames: every released quaternion lies at least 0.66 (|q . ref|) from the
+# boundary of the hemisphere around it, so the choice of sign is never ambiguous.
+FINGERTIP_QUATERNION_REFERENCE = np.array([
+    [0.939, 0.043, -0.229, 0.254],
+    [0.954, 0.015, -0.181, 0.240],
+    [0.958, -0.024, -0.177, 0.224],
+    [-0.076, 0.969, -0.231, 0.042],
+])
 
 _SHAPES: dict[str, tuple[int, ...]] = {
     "hand_joints": (16,),
@@ -163,6 +180,32 @@ def _velocities(raw: RawSignals, then: RawSignals, convention: Convention
     return (raw.ee_pos - then.ee_pos) / dt, angvel, tip_vel
 
 
+def canonical_fingertip_quaternions(features: np.ndarray, convention: Convention = "release") -> np.ndarray:
+    """Haptic features [..., 83] with each fingertip quaternion q replaced by +-q, the one
+    in the hemisphere of FINGERTIP_QUATERNION_REFERENCE, and its velocity dims made free of
+    sign flips between t-6 and t (a copy; idempotent).
+
+    Per frame, no history needed: in the release convention the velocity is v = 10|a - b|
+    of unit quaternions a (now) and b (6 samples ago), so |a - b|^2 = sum (v/10)^2 > 2
+    exactly when a.b < 0, a sign flip; the flip-free 10|a + b| is then |20|a| - v| per
+    component (exact while a_i - b_i has the sign of a_i, as it does when b is near -a).
+    The physical convention's derivative is already flip-free: it turns with q's sign."""
+    out = np.array(features, copy=True)
+    pose = out[..., FEAT_FINGERTIP_POSE].reshape(*out.shape[:-1], 4, 7)
+    vel = out[..., FEAT_FINGERTIP_VEL].reshape(*out.shape[:-1], 4, 7)
+    quat, quat_vel = pose[..., 3:], vel[..., 3:]
+    sign = np.where(np.sum(quat * FINGERTIP_QUATERNION_REFERENCE, axis=-1, keepdims=True) < 0, -1.0, 1.0)
+    if convention == "release":
+        flipped = (np.square(quat_vel, dtype=np.float64).sum(-1) > 2 * RELEASE_SCALE**2)[..., None]
+        quat_vel[...] = np.where(flipped, np.abs(2 * RELEASE_SCALE * np.abs(quat) - quat_vel), quat_vel)
+    else:
+        quat_vel *= sign
+    quat *= sign
+    out[..., FEAT_FINGERTIP_POSE] = pose.reshape(*out.shape[:-1], 28)
+    out[..., FEAT_FINGERTIP_VEL] = vel.reshape(*out.shape[:-1], 28)
+    return out
+
+
 def compute_features(raw: RawSignals, convention: Convention = "release") -> tuple[np.ndarray, np.ndarray]:
     """State [T,27] and haptic features [T,83] in the release's layout (see module doc)."""
     return _features(raw, _lagged(raw), convention)
@@ -188,7 +231,7 @@ def _features(raw: RawSignals, then: RawSignals, convention: Convention) -> tupl
     feat[:, FEAT_FINGERTIP_VEL] = tip_vel.reshape(len(raw), -1)
     feat[:, FEAT_POS_LOGCOV] = _triu_logcov(raw.fingertip_pose[..., :3])
     feat[:, FEAT_VEL_LOGCOV] = _triu_logcov(tip_vel[..., :3])
-    return state, feat
+    return state, canonical_fingertip_quaternions(feat, convention)
 
 
 class HapticFeatureExtractor:

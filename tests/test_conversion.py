@@ -13,7 +13,8 @@ import pytest
 from lerobot.datasets import LeRobotDataset
 
 from conversions.release import load_ground_truth, load_primitive_samples, load_samples
-from lerobot_dexskills.layout import ACTION_NAMES, FEATURE_NAMES, STATE_NAMES
+from lerobot_dexskills.features import canonical_fingertip_quaternions
+from lerobot_dexskills.layout import ACTION_NAMES, FEATURE_DIM, FEATURE_NAMES, STATE_NAMES
 from lerobot_dexskills.skills import SKILLS, from_release_name, skill
 
 EXPECTED_DEMOS = {s.name: 10 for s in SKILLS} | {
@@ -59,9 +60,14 @@ def test_rebuilt_episodes_reproduce_every_kept_window(converted, release):
     f32 = np.float32
     np.testing.assert_array_equal(window(state, rows), samples.state_input[src].astype(f32))
     np.testing.assert_array_equal(window(state, rows + 2), samples.state_output[src].astype(f32))
-    # features too, but for the windows whose older frames cross a splice (2 per break)
-    off_in = np.abs(window(feats, rows) - samples.feature_input[src].astype(f32)).max(axis=1) > 1e-6
-    off_out = np.abs(window(feats, rows + 2) - samples.feature_output[src].astype(f32)).max(axis=1) > 1e-6
+    # features too (with canonical fingertip quaternions), but for the windows whose older
+    # frames cross a splice (2 per break)
+    def canonical(windows):
+        frames = canonical_fingertip_quaternions(windows.reshape(len(windows), 3, FEATURE_DIM))
+        return frames.reshape(len(windows), -1).astype(f32)
+
+    off_in = np.abs(window(feats, rows) - canonical(samples.feature_input[src])).max(axis=1) > 1e-6
+    off_out = np.abs(window(feats, rows + 2) - canonical(samples.feature_output[src])).max(axis=1) > 1e-6
     assert off_in.sum() == off_out.sum() == 2 * converted.primitives.feature_breaks
     assert set(df["skill.index"].to_numpy()[rows[off_in]]) == {skill("pre_grasp").index}
     np.testing.assert_array_equal(action[rows], samples.action[src].astype(f32))

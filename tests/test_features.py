@@ -8,9 +8,12 @@ import pytest
 import torch
 
 from conversions.release import default_release_dir
-from lerobot_dexskills.features import HapticFeatureExtractor, RawSignals, compute_features, raw_from_release
+from lerobot_dexskills.features import (
+    FINGERTIP_QUATERNION_REFERENCE, HapticFeatureExtractor, RawSignals, canonical_fingertip_quaternions,
+    compute_features, raw_from_release,
+)
 from lerobot_dexskills.layout import (
-    FEAT_EE_ANGVEL, FEAT_EE_DIR, FEAT_EE_VEL, FEAT_FINGERTIP_VEL, FEAT_POS_LOGCOV, FEAT_UNUSED,
+    FEAT_EE_ANGVEL, FEAT_EE_DIR, FEAT_EE_VEL, FEAT_FINGERTIP_POSE, FEAT_FINGERTIP_VEL, FEAT_POS_LOGCOV, FEAT_UNUSED,
     FEAT_VEL_LOGCOV, FEATURE_DIM, STATE_DIM, STATE_TACTILE_NORM,
 )
 
@@ -65,15 +68,47 @@ def test_physical_units() -> None:
     assert (feat[6:, FEAT_EE_DIR] == [1, 0, 0]).all()  # dead-band 0.02 m/s
 
 
-def test_quaternion_flip() -> None:
-    raw = synthetic()
-    raw.fingertip_pose[:] = raw.fingertip_pose[0]
-    raw.fingertip_pose[20:, 0, 3:] *= -1  # same orientation, other sign
-    _, release = compute_features(raw)
-    _, physical = compute_features(raw, "physical")
-    quat0 = slice(FEAT_FINGERTIP_VEL.start + 3, FEAT_FINGERTIP_VEL.start + 7)
-    assert release[20, quat0].max() > 1  # the release's spike: 10 * |2 q|
-    np.testing.assert_allclose(physical[:, FEAT_FINGERTIP_VEL], 0, atol=1e-12)
+def turning_tips(T: int = 60) -> RawSignals:
+    """Fingertips turning smoothly about one axis, their quaternions' sign switching at
+    samples 20 and 41 (all four at once, as in the release)."""
+    raw = synthetic(T)
+    angle = np.linspace(0.0, 0.6, T)[:, None]
+    axis = np.array([0.0, 0.0, 1.0])
+    turn = np.concatenate([np.sin(angle / 2) * axis, np.cos(angle / 2)], axis=1)  # (x, y, z, w)
+    for tip, ref in enumerate(FINGERTIP_QUATERNION_REFERENCE):  # ref * turn, ref's hemisphere
+        x1, y1, z1, w1 = ref / np.linalg.norm(ref)
+        x2, y2, z2, w2 = turn.T
+        raw.fingertip_pose[:, tip, 3:] = np.stack([w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
+                                                   w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
+                                                   w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
+                                                   w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2], axis=1)
+    raw.fingertip_pose[20:41, :, 3:] *= -1
+    return raw
+
+
+@pytest.mark.parametrize("convention", ["release", "physical"])
+def test_quaternion_sign_switch(convention: str) -> None:
+    """A switch of sign changes nothing: features equal those of the unswitched series."""
+    raw = turning_tips()
+    smooth = turning_tips()
+    smooth.fingertip_pose[20:41, :, 3:] *= -1
+    _, switched = compute_features(raw, convention)
+    _, expected = compute_features(smooth, convention)
+    np.testing.assert_allclose(switched, expected, rtol=0, atol=1e-9)
+    quat = switched[:, FEAT_FINGERTIP_POSE].reshape(-1, 4, 7)[..., 3:]
+    assert (np.einsum("tfk,fk->tf", quat, FINGERTIP_QUATERNION_REFERENCE) > 0).all()
+    quat_vel = switched[:, FEAT_FINGERTIP_VEL].reshape(-1, 4, 7)[..., 3:]
+    assert np.abs(quat_vel).max() < 1  # no spike (the switch's raw one is 10 * |2 q|)
+
+
+def test_canonical_per_frame_is_idempotent() -> None:
+    """Canonicalising released-convention frames needs no history and keeps canonical ones."""
+    raw = turning_tips()
+    _, feat = compute_features(raw)
+    np.testing.assert_array_equal(canonical_fingertip_quaternions(feat), feat)
+    flipped = feat.copy()
+    flipped[:, FEAT_FINGERTIP_POSE.start + 3:FEAT_FINGERTIP_POSE.start + 7] *= -1
+    np.testing.assert_allclose(canonical_fingertip_quaternions(flipped), feat, rtol=0, atol=1e-12)
 
 
 def test_release_tactile_copy() -> None:
@@ -143,6 +178,7 @@ def test_release_long_horizon_matches() -> None:
         feat = d["feature_input"][:, :FEATURE_DIM].numpy()
         new_state, new_feat = compute_features(raw_from_release(state, feat))
         np.testing.assert_array_equal(new_state, state)
+        feat = canonical_fingertip_quaternions(feat.astype(np.float64))
         exact = np.r_[0:9, 12:71]
         np.testing.assert_allclose(new_feat[6:, exact], feat[6:, exact], rtol=0, atol=1e-12)
         angvel_err = np.abs(new_feat[6:, FEAT_EE_ANGVEL] - feat[6:, FEAT_EE_ANGVEL])
@@ -162,5 +198,6 @@ def test_release_primitive_windows_match() -> None:
         state = np.stack([s_in[w, 2 * STATE_DIM:]] + [s_out[w, :STATE_DIM]] * 6)
         feat = np.stack([f_in[w, 2 * FEATURE_DIM:]] + [f_out[w, :FEATURE_DIM]] * 6)
         _, new = compute_features(raw_from_release(state, feat))
+        released = canonical_fingertip_quaternions(f_out[w, :FEATURE_DIM].astype(np.float64))
         for sl in (FEAT_EE_DIR, FEAT_EE_VEL, FEAT_FINGERTIP_VEL):
-            np.testing.assert_allclose(new[6, sl], f_out[w, sl], rtol=0, atol=1e-12)
+            np.testing.assert_allclose(new[6, sl], released[sl], rtol=0, atol=1e-12)

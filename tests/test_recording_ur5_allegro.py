@@ -9,6 +9,7 @@ from lerobot.processor import ProcessorStepRegistry, RobotProcessorPipeline
 from lerobot.utils.constants import ACTION, OBS_STR
 from lerobot.utils.feature_utils import build_dataset_frame, combine_feature_dicts, hw_to_dataset_features
 
+from lerobot_dexskills.features import FINGERTIP_QUATERNION_REFERENCE
 from lerobot_dexskills.layout import FEAT_EE_DIR, FEAT_EE_VEL, FEAT_FINGERTIP_POSE, FEATURE_NAMES, STATE_NAMES
 from lerobot_dexskills.robots.ur5_allegro import (
     ACTION_KEYS,
@@ -52,8 +53,10 @@ def test_step_gives_release_layout_from_real_observations(robot):
     feat = np.array([out[n] for n in FEATURE_NAMES])
     np.testing.assert_allclose(state[24:27], [raw[f"ee.pos.{a}"] for a in "xyz"])
     np.testing.assert_allclose(state[:4], [raw[f"finger0_joint{j}.pos"] for j in range(4)])
-    # Fingertip quaternions go through in the release's (x, y, z, w) order.
-    np.testing.assert_allclose(feat[FEAT_FINGERTIP_POSE][3:7], [raw[f"finger0.tip.{c}"] for c in ("qx", "qy", "qz", "qw")])
+    # Fingertip quaternions go through in the release's (x, y, z, w) order, with the canonical sign.
+    quat = np.array([raw[f"finger0.tip.{c}"] for c in ("qx", "qy", "qz", "qw")])
+    sign = 1.0 if quat @ FINGERTIP_QUATERNION_REFERENCE[0] >= 0 else -1.0
+    np.testing.assert_allclose(feat[FEAT_FINGERTIP_POSE][3:7], sign * quat)
     # Rising 1 cm per step: the release's sign-reversed, lag-6 velocity and its direction.
     assert feat[FEAT_EE_VEL][2] == pytest.approx(-10 * 0.06, abs=0.01) and feat[FEAT_EE_DIR][2] == -1
 
