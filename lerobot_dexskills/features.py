@@ -22,6 +22,10 @@ dims. Every frame this module returns is canonical (`canonical_fingertip_quatern
 each quaternion in the hemisphere of a fixed reference orientation per fingertip, and its
 velocity as if no sign had switched. The converted datasets hold the release in this
 form, so recordings of the simulated or real robot match the data a policy was trained on.
+No fixed reference suits every orientation (a hemisphere spans rotations within 180 degrees
+of it): the release's fingertips never come near its edge, but the simulator's scripted
+skills turn the hand further and can still switch sign there, about as often as their raw
+quaternions switched before (0-1 switches per fingertip in a 150-step grasp or pour, raw 0-2).
 
 Start of a recording: a sample with fewer than 6 samples of history uses the first
 sample as its history, as if the robot rested before recording started (velocity 0 at
