@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from scipy.spatial.transform import Rotation
 
 from conversions.release import default_release_dir
 from lerobot_dexskills.features import (
@@ -69,19 +70,12 @@ def test_physical_units() -> None:
 
 
 def turning_tips(T: int = 60) -> RawSignals:
-    """Fingertips turning smoothly about one axis, their quaternions' sign switching at
-    samples 20 and 41 (all four at once, as in the release)."""
+    """Fingertips turning smoothly (0.6 rad about z) from the reference orientations, their
+    quaternions' sign switched over samples 20-40 (all four at once, as in the release)."""
     raw = synthetic(T)
-    angle = np.linspace(0.0, 0.6, T)[:, None]
-    axis = np.array([0.0, 0.0, 1.0])
-    turn = np.concatenate([np.sin(angle / 2) * axis, np.cos(angle / 2)], axis=1)  # (x, y, z, w)
-    for tip, ref in enumerate(FINGERTIP_QUATERNION_REFERENCE):  # ref * turn, ref's hemisphere
-        x1, y1, z1, w1 = ref / np.linalg.norm(ref)
-        x2, y2, z2, w2 = turn.T
-        raw.fingertip_pose[:, tip, 3:] = np.stack([w1 * x2 + x1 * w2 + y1 * z2 - z1 * y2,
-                                                   w1 * y2 - x1 * z2 + y1 * w2 + z1 * x2,
-                                                   w1 * z2 + x1 * y2 - y1 * x2 + z1 * w2,
-                                                   w1 * w2 - x1 * x2 - y1 * y2 - z1 * z2], axis=1)
+    turn = Rotation.from_rotvec(np.outer(np.linspace(0.0, 0.6, T), [0.0, 0.0, 1.0]))
+    for tip, ref in enumerate(FINGERTIP_QUATERNION_REFERENCE):
+        raw.fingertip_pose[:, tip, 3:] = (Rotation.from_quat(ref) * turn).as_quat()
     raw.fingertip_pose[20:41, :, 3:] *= -1
     return raw
 
