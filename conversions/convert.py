@@ -1,16 +1,14 @@
 """`dexskills convert`: the release folder -> two LeRobot datasets, written atomically.
 
-Both datasets are written into a temporary sibling folder and renamed into place
-only when everything succeeded, so a failed conversion leaves no half dataset and
-an existing output is replaced only with `overwrite=True`.
+Both datasets are written into a staging folder that `lerobot_dexskills.atomic_output`
+renames into place only when everything succeeded: a failed or interrupted conversion
+leaves no half dataset, the release is never inside (or around) the output, and an
+existing output is replaced only with `overwrite=True`.
 """
 
 from __future__ import annotations
 
 import json
-import os
-import shutil
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,6 +22,7 @@ from conversions.primitive_episodes import PrimitiveEpisode, RebuildReport, rebu
 from conversions.release import (
     GROUND_TRUTH_FILE, LONG_HORIZON_DIR, PRIMITIVES_DIR, ReleaseError, load_ground_truth, load_primitive_samples,
 )
+from lerobot_dexskills.atomic_output import atomic_output
 from lerobot_dexskills.features import canonical_fingertip_quaternions
 from lerobot_dexskills.skills import SKILLS
 
@@ -80,23 +79,22 @@ def check_release_dir(raw_dir: Path) -> None:
 
 
 def convert(raw_dir: Path, output: Path, *, repo_prefix: str = "local/dexskills", overwrite: bool = False) -> ConversionResult:
-    """Convert `raw_dir` into `output/primitives` and `output/long_horizon` (repo ids `{repo_prefix}_primitives`, ...)."""
-    raw_dir, output = Path(raw_dir), Path(output)
-    if output.exists() and not overwrite:
-        raise FileExistsError(f"{output}: output exists; pass --overwrite to replace it")
-    check_release_dir(raw_dir)
-    episodes, report = rebuild_episodes(load_primitive_samples(raw_dir))
-    recordings, missing = load_recordings(raw_dir, load_ground_truth(raw_dir))
-    result = ConversionResult(
-        output=output, primitives=report, missing_recordings=missing, primitive_frames=sum(map(len, episodes)),
-        recordings={r.key: {"task": r.task.letter if r.task else None, "description": r.description, "frames": len(r.state),
-                            "labelled_frames": int((r.labels >= 0).sum()), "segments": len(segments_of(r.labels))} for r in recordings},
-    )
+    """Convert `raw_dir` into `output/primitives` and `output/long_horizon` (repo ids `{repo_prefix}_primitives`, ...).
 
-    hf_datasets.disable_progress_bars()  # one bar per episode save otherwise
-    output.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{output.name}.", dir=output.parent))
-    try:
+    The output is checked (no overlap with `raw_dir`, writable, not replaced unless
+    `overwrite`) before the release is read, and published atomically (`atomic_output`).
+    """
+    raw_dir, output = Path(raw_dir), Path(output)
+    with atomic_output(output, [raw_dir], overwrite=overwrite, tool="dexskills convert") as tmp:
+        check_release_dir(raw_dir)
+        episodes, report = rebuild_episodes(load_primitive_samples(raw_dir))
+        recordings, missing = load_recordings(raw_dir, load_ground_truth(raw_dir))
+        result = ConversionResult(
+            output=output, primitives=report, missing_recordings=missing, primitive_frames=sum(map(len, episodes)),
+            recordings={r.key: {"task": r.task.letter if r.task else None, "description": r.description, "frames": len(r.state),
+                                "labelled_frames": int((r.labels >= 0).sum()), "segments": len(segments_of(r.labels))} for r in recordings},
+        )
+        hf_datasets.disable_progress_bars()  # one bar per episode save otherwise
         datasets = {
             PRIMITIVES: write_dataset(tmp / PRIMITIVES, f"{repo_prefix}_{PRIMITIVES}", [_primitive_frames(e) for e in episodes]),
             LONG_HORIZON: write_dataset(tmp / LONG_HORIZON, f"{repo_prefix}_{LONG_HORIZON}", [_recording_frames(r) for r in recordings]),
@@ -106,22 +104,7 @@ def convert(raw_dir: Path, output: Path, *, repo_prefix: str = "local/dexskills"
         for kind, ds in datasets.items():
             (ds.root / REPORT_FILE).write_text(json.dumps({"kind": kind, **report_json}, indent=2))
             write_card(ds.meta, dataset_card_kwargs(ds.root))
-        _replace(tmp, output)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return result
-
-
-def _replace(new: Path, output: Path) -> None:
-    """Move `new` to `output`, replacing an existing output only once `new` is complete."""
-    if output.exists():
-        trash = Path(tempfile.mkdtemp(prefix=f".{output.name}.old.", dir=output.parent))
-        os.replace(output, trash / output.name)
-        os.replace(new, output)
-        shutil.rmtree(trash, ignore_errors=True)
-    else:
-        os.replace(new, output)
 
 
 def dataset_card_kwargs(root: Path) -> dict:
