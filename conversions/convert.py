@@ -88,6 +88,9 @@ def convert(raw_dir: Path, output: Path, *, repo_prefix: str = "local/dexskills"
     with atomic_output(output, [raw_dir], overwrite=overwrite, tool="dexskills convert") as tmp:
         check_release_dir(raw_dir)
         episodes, report = rebuild_episodes(load_primitive_samples(raw_dir))
+        if not episodes:
+            raise ReleaseError(raw_dir / PRIMITIVES_DIR, None, f"its {report.windows} windows rebuild into 0 demonstrations "
+                               f"({report.chains} chains, none paired); expected chained 3-frame windows of demonstrations")
         recordings, missing = load_recordings(raw_dir, load_ground_truth(raw_dir))
         result = ConversionResult(
             output=output, primitives=report, missing_recordings=missing, primitive_frames=sum(map(len, episodes)),

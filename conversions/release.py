@@ -92,7 +92,17 @@ def numbered_files(folder: Path) -> dict[int, Path]:
     """`data_K.pt` files of a folder keyed by K (never by listing order: numbers have gaps)."""
     if not folder.is_dir():
         raise ReleaseError(folder, None, "missing folder; expected a release folder with dataset/, LH_dataset/, json_file/")
-    files = {int(m.group(1)): p for p in folder.iterdir() if (m := _FILE_RE.match(p.name))}
+    by_number: dict[int, list[Path]] = {}
+    for p in sorted(folder.iterdir(), key=lambda p: (len(p.name), p.name)):
+        if m := _FILE_RE.match(p.name):
+            by_number.setdefault(int(m.group(1)), []).append(p)
+    for number, paths in by_number.items():
+        if len(paths) > 1:
+            raise ReleaseError(paths[0], None, f"file number {number} also given by {', '.join(p.name for p in paths[1:])}; "
+                               f"expected one data_{number}.pt")
+        if paths[0].name != f"data_{number}.pt":
+            raise ReleaseError(paths[0], None, f"leading zero in the file number; expected data_{number}.pt")
+    files = {number: paths[0] for number, paths in by_number.items()}
     if not files:
         raise ReleaseError(folder, None, "no data_K.pt files found")
     return dict(sorted(files.items()))
@@ -118,11 +128,15 @@ def load_samples(path: Path, *, check_labels: bool = True) -> Samples:
     if not isinstance(labels, (list, tuple)) or not all(isinstance(x, str) for x in labels):
         raise ReleaseError(path, "label", "expected a list of skill-name strings")
     n = len(labels)
+    if n == 0:
+        raise ReleaseError(path, "label", "0 samples; expected at least one")
     arrays = {}
     for field, width in _WIDTHS.items():
         value = raw[field]
         if not isinstance(value, torch.Tensor):
             raise ReleaseError(path, field, f"expected a tensor, got {type(value).__name__}")
+        if value.ndim == 2 and value.shape[1] == width and value.shape[0] != n:
+            raise ReleaseError(path, "label", f"{n} labels for {value.shape[0]} samples in {field}; expected one label per sample")
         if tuple(value.shape) != (n, width):
             raise ReleaseError(path, field, f"expected shape [{n}, {width}] (N = len(label)), got {list(value.shape)}")
         array = value.numpy().astype(np.float64, copy=False)
@@ -152,22 +166,26 @@ def load_ground_truth(raw_dir: Path) -> dict[str, list[Interval]]:
     if not path.is_file():
         raise ReleaseError(path, None, "missing ground-truth file")
     try:
-        data = json.loads(path.read_text())
+        data = json.loads(path.read_text(encoding="utf-8"), object_pairs_hook=_unique_keys(path))
+    except UnicodeDecodeError as exc:
+        raise ReleaseError(path, None, f"not UTF-8 text ({exc.reason} at byte {exc.start}); expected a UTF-8 JSON file") from None
     except json.JSONDecodeError as exc:
         raise ReleaseError(path, None, f"not valid JSON ({exc})") from None
     if not isinstance(data, dict):
         raise ReleaseError(path, None, "expected an object {LH_K: [{start_time, end_time, label}, ...]}")
     out: dict[str, list[Interval]] = {}
     for key, entries in data.items():
-        if not re.fullmatch(r"LH_\d+", key) or not isinstance(entries, list):
-            raise ReleaseError(path, key, "expected a key LH_K with a list of intervals")
+        if not re.fullmatch(r"LH_[1-9]\d*", key) or not isinstance(entries, list):
+            raise ReleaseError(path, key, "expected a key LH_K (K a number without leading zeros, as in data_K.pt) "
+                               "with a list of intervals")
         intervals = []
         for i, e in enumerate(entries):
             field = f"{key}[{i}]"
             if not isinstance(e, dict) or not {"start_time", "end_time", "label"} <= set(e):
                 raise ReleaseError(path, field, "expected {start_time, end_time, label}")
             start, end = e["start_time"], e["end_time"]
-            if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in (start, end)) or not 0 <= start < end:
+            if (not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in (start, end))
+                    or not 0 <= start < end):
                 raise ReleaseError(path, field, f"expected finite times 0 <= start_time < end_time, got {start!r}, {end!r}")
             try:
                 skill = from_release_name(e["label"])
@@ -183,6 +201,18 @@ def load_ground_truth(raw_dir: Path) -> dict[str, list[Interval]]:
                 )
         out[key] = intervals
     return out
+
+
+def _unique_keys(path: Path):
+    """A JSON `object_pairs_hook` refusing a key given twice (json keeps the last one silently)."""
+    def hook(pairs: list[tuple[str, object]]) -> dict:
+        seen: dict[str, object] = {}
+        for key, value in pairs:
+            if key in seen:
+                raise ReleaseError(path, key, "key given twice; expected each key once")
+            seen[key] = value
+        return seen
+    return hook
 
 
 def frame_labels(intervals: list[Interval], num_frames: int, *, path: Path, key: str) -> np.ndarray:

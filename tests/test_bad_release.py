@@ -23,6 +23,32 @@ class RunsCode:
 def _break(root: Path, case: str) -> tuple[str, str]:
     """Apply one defect; return (file name, text the error must contain)."""
     pt = root / "dataset" / "data_0.pt"
+    gt_path = root / "json_file" / "LH_final.json"
+    if case == "aliased_file":
+        (root / "dataset" / "data_01.pt").write_bytes((root / "dataset" / "data_1.pt").read_bytes())
+        return "data_1.pt", "file number 1 also given by data_01.pt"
+    if case == "leading_zero_file":
+        (root / "LH_dataset" / "data_3.pt").rename(root / "LH_dataset" / "data_03.pt")
+        return "data_03.pt", "leading zero in the file number; expected data_3.pt"
+    if case == "duplicate_json_key":
+        text = gt_path.read_text()
+        gt_path.write_text(text.replace('{', '{"LH_1": [],', 1))
+        return "LH_final.json", "[LH_1]: key given twice"
+    if case == "leading_zero_key":
+        gt_path.write_text(gt_path.read_text().replace('"LH_3"', '"LH_03"'))
+        return "LH_final.json", "[LH_03]: expected a key LH_K (K a number without leading zeros"
+    if case == "utf16_json":
+        gt_path.write_bytes(gt_path.read_text().encode("utf-16"))
+        return "LH_final.json", "not UTF-8 text"
+    if case == "empty_recording":
+        data = torch.load(root / "LH_dataset" / "data_3.pt", weights_only=True)
+        torch.save({k: (v[:0] if isinstance(v, torch.Tensor) else []) for k, v in data.items()}, root / "LH_dataset" / "data_3.pt")
+        return "data_3.pt", "[label]: 0 samples; expected at least one"
+    if case == "no_demonstrations":
+        for f in (root / "dataset").glob("*.pt"):
+            data = torch.load(f, weights_only=True)
+            torch.save({k: (v[:1] if isinstance(v, torch.Tensor) else v[:1]) for k, v in data.items()}, f)
+        return "dataset", "rebuild into 0 demonstrations"
     if case == "truncated":
         pt.write_bytes(pt.read_bytes()[:500])
         return "data_0.pt", "unreadable or truncated"
@@ -42,11 +68,13 @@ def _break(root: Path, case: str) -> tuple[str, str]:
     elif case == "nan":
         data["feature_input"][3, 7] = float("nan")
         expect = "[feature_input]: 1 NaN/Inf value(s), first at row 3, column 7"
+    elif case == "short_labels":
+        data["label"] = data["label"][:-1]
+        expect = "[label]: "
     elif case == "unknown_label":
         data["label"][0] = "Juggle"
         expect = "[label]: row 0: unknown release label 'Juggle'"
     else:
-        gt_path = root / "json_file" / "LH_final.json"
         gt = json.loads(gt_path.read_text())
         if case == "overlap":
             gt["LH_1"][1]["start_time"] = gt["LH_1"][0]["end_time"] - 0.5
@@ -54,6 +82,9 @@ def _break(root: Path, case: str) -> tuple[str, str]:
         elif case == "past_end":
             gt["LH_1"][1]["end_time"] = 100.0
             expect = "[LH_1]: interval Grasp [1.5, 100.0) s ends at frame 2000, past the recording's 60 frames"
+        elif case == "bool_time":
+            gt["LH_1"][0]["start_time"] = True
+            expect = "[LH_1[0]]: expected finite times 0 <= start_time < end_time, got True"
         elif case == "json_label":
             gt["LH_1"][0]["label"] = "Dance"
             expect = "[LH_1[0].label]: unknown release label 'Dance'"
@@ -63,7 +94,9 @@ def _break(root: Path, case: str) -> tuple[str, str]:
     return "data_0.pt", expect
 
 
-CASES = ["truncated", "not_pickle", "runs_code", "missing_key", "wrong_shape", "nan", "unknown_label", "overlap", "past_end", "json_label"]
+CASES = ["truncated", "not_pickle", "runs_code", "missing_key", "wrong_shape", "nan", "unknown_label", "overlap", "past_end",
+         "json_label", "aliased_file", "leading_zero_file", "duplicate_json_key", "leading_zero_key", "utf16_json",
+         "empty_recording", "no_demonstrations", "short_labels", "bool_time"]
 
 
 @pytest.mark.parametrize("case", CASES)
