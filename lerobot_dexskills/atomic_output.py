@@ -2,7 +2,8 @@
 only when everything succeeded, so nothing half-written is ever seen and nothing a user
 had is lost.
 
-The one mechanism behind every command that writes a folder (`convert`, `record`, ...):
+The one mechanism behind every command that writes a folder (`convert`, `record`, ...;
+`output_files` for commands that add files to a shared folder, `segment` and `evaluate`):
 
 - refused before anything is read: an output that overlaps an input (equal, inside it or
   holding it), the working directory or a folder holding it, a filesystem root, a path
@@ -63,28 +64,35 @@ def _within(inner: Path, outer: Path) -> bool:
     return False
 
 
-def check_output(output: Path, inputs: Sequence[Path] = (), *, overwrite: bool = False) -> Path:
-    """Refuse an output that cannot be written safely (see module docstring); return it resolved."""
-    out = _resolve(output)
+def check_overlap(output: Path | str, inputs: Sequence[Path | str] = ()) -> Path:
+    """Refuse an output that is a filesystem root, overlaps an input (equal, inside it or
+    holding it) or lies under a regular file; return it resolved."""
+    out = _resolve(Path(output))
     if out.parent == out:
         raise OutputError(f"{output}: a filesystem root cannot be an output folder")
-    cwd = _resolve(Path.cwd())
-    if _within(cwd, out):
-        raise OutputError(f"{output}: the output would replace the working directory {cwd} (or a folder holding it); choose a new folder")
     for given in inputs:
-        src = _resolve(given)
+        src = _resolve(Path(given))
         if _within(out, src) or _within(src, out):
-            raise OutputError(f"{output}: the output overlaps the input {given} ({'inside it' if _within(out, src) and out != src else 'the same folder' if out == src else 'it holds the input'}); choose a folder outside it")
-    for p in out.parents:
+            how = "the same folder" if out == src else "inside it" if _within(out, src) else "it holds the input"
+            raise OutputError(f"{output}: the output overlaps the input {given} ({how}); choose a folder outside it")
+    for p in (out, *out.parents):
         if p.exists():
             if not p.is_dir():
-                raise OutputError(f"{output}: {p} is a file, not a folder; the output must be under a folder")
+                raise OutputError(f"{output}: {p} is a file, not a folder; the output must be a folder under a folder")
             break
+    return out
+
+
+def check_output(output: Path, inputs: Sequence[Path] = (), *, overwrite: bool = False) -> Path:
+    """Refuse an output folder that cannot be written safely (see module docstring); return it resolved."""
+    out = _resolve(output)
+    cwd = _resolve(Path.cwd())
+    if out.parent != out and _within(cwd, out):
+        raise OutputError(f"{output}: the output would replace the working directory {cwd} (or a folder holding it); choose a new folder")
+    check_overlap(out, inputs)
     if out.exists() or out.is_symlink():
         if not overwrite:
             raise FileExistsError(f"{output}: output exists; pass --overwrite to replace it")
-        if not out.is_dir():
-            raise OutputError(f"{output}: exists and is not a folder; --overwrite replaces only a previous output folder")
         if not _previous_output(out):
             raise OutputError(f"{output}: exists and is not an output of dexskills (no {MARKER}); --overwrite replaces only "
                               "a previous output or an empty folder, so move it away yourself")
@@ -181,13 +189,8 @@ def _signals_raise() -> Iterator[None]:
 
 
 @contextlib.contextmanager
-def atomic_output(output: Path | str, inputs: Sequence[Path | str] = (), *, overwrite: bool = False,
-                  tool: str = "dexskills") -> Iterator[Path]:
-    """Yield an empty staging folder; on success publish it at `output` (see module docstring).
-
-    Everything is checked before the caller reads its inputs, so a bad output costs nothing.
-    """
-    out = check_output(Path(output), [Path(p) for p in inputs], overwrite=overwrite)
+def _writer(out: Path, output: Path | str) -> Iterator[None]:
+    """The parent folder made and checked writable, this output's lock held, signals raising."""
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -202,17 +205,47 @@ def atomic_output(output: Path | str, inputs: Sequence[Path | str] = (), *, over
             raise OutputError(f"{output}: cannot write beside it in {out.parent} ({e.strerror})") from None
         try:
             _sweep(out)
-            checked = _identity(out)
-            stage = _new_dir(out, _TMP)
-            try:
-                yield stage
-                (stage / MARKER).write_text(json.dumps({"tool": tool, "written": time.strftime("%Y-%m-%dT%H:%M:%S%z")}) + "\n")
-                _publish(stage, out, checked)
-            except BaseException:
-                shutil.rmtree(stage, ignore_errors=True)
-                raise
+            yield
         finally:
             lock.__exit__(None, None, None)
+
+
+@contextlib.contextmanager
+def atomic_output(output: Path | str, inputs: Sequence[Path | str] = (), *, overwrite: bool = False,
+                  tool: str = "dexskills") -> Iterator[Path]:
+    """Yield an empty staging folder; on success publish it at `output` (see module docstring).
+
+    Everything is checked before the caller reads its inputs, so a bad output costs nothing.
+    """
+    out = check_output(Path(output), [Path(p) for p in inputs], overwrite=overwrite)
+    with _writer(out, output):
+        checked = _identity(out)
+        stage = _new_dir(out, _TMP)
+        try:
+            yield stage
+            (stage / MARKER).write_text(json.dumps({"tool": tool, "written": time.strftime("%Y-%m-%dT%H:%M:%S%z")}) + "\n")
+            _publish(stage, out, checked)
+        except BaseException:
+            shutil.rmtree(stage, ignore_errors=True)
+            raise
+
+
+@contextlib.contextmanager
+def output_files(output: Path | str, inputs: Sequence[Path | str] = ()) -> Iterator[Path]:
+    """Yield a staging folder; on success move each file written there into the folder `output`
+    (created if needed), replacing only files of the same name: commands whose outputs share
+    a folder (`segment`, then `evaluate`) keep each other's files, and a failure leaves the
+    folder as it was."""
+    out = check_overlap(output, inputs)
+    with _writer(out, output):
+        stage = _new_dir(out, _TMP)
+        try:
+            yield stage
+            out.mkdir(exist_ok=True)
+            for f in sorted(stage.iterdir()):
+                os.replace(f, out / f.name)
+        finally:
+            shutil.rmtree(stage, ignore_errors=True)
 
 
 def _publish(stage: Path, out: Path, checked: tuple[int, int] | None) -> None:

@@ -45,19 +45,33 @@ def _pull(args: argparse.Namespace) -> int:
     return 0
 
 
-def _segment(args: argparse.Namespace) -> int:
-    from lerobot_dexskills.segmentation import segment_dataset, write_segmentation
+def _episode_keys(text: str | None) -> list[str] | None:
+    """`--episodes "LH_9, LH_18"` -> ["LH_9", "LH_18"] (spaces stripped, empty items refused)."""
+    if text is None:
+        return None
+    keys = [k.strip() for k in text.split(",")]
+    if not all(keys):
+        raise ValueError(f"--episodes {text!r}: expected comma-separated episode keys such as LH_5,LH_7")
+    return keys
 
-    preds = segment_dataset(args.policy, args.dataset, args.episodes.split(",") if args.episodes else None)
-    path = write_segmentation(preds, args.output, fps=args.fps)
+
+def _segment(args: argparse.Namespace) -> int:
+    from lerobot_dexskills.atomic_output import check_overlap
+    from lerobot_dexskills.segmentation import dataset_fps, segment_dataset, write_segmentation
+
+    check_overlap(args.output, [args.policy, args.dataset])
+    preds = segment_dataset(args.policy, args.dataset, _episode_keys(args.episodes))
+    path = write_segmentation(preds, args.output, fps=dataset_fps(args.dataset))
     print(f"segmented {len(preds)} episode(s), {sum(len(p.skill_true) for p in preds)} frames -> {path}")
     return 0
 
 
 def _evaluate(args: argparse.Namespace) -> int:
+    from lerobot_dexskills.atomic_output import check_overlap
     from lerobot_dexskills.segmentation import evaluate, segment_dataset
 
-    metrics = evaluate(segment_dataset(args.policy, args.dataset, args.episodes.split(",") if args.episodes else None), args.output)
+    check_overlap(args.output, [args.policy, args.dataset])
+    metrics = evaluate(segment_dataset(args.policy, args.dataset, _episode_keys(args.episodes)), args.output)
     pooled = metrics["pooled"]
     print("pooled: " + ", ".join(f"{k} {v:.3f}" for k, v in pooled.items()))
     print(f"-> {Path(args.output) / 'metrics.json'}")
@@ -107,9 +121,7 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--policy", required=True, help="a saved dexskills policy, e.g. OUT/checkpoints/last/pretrained_model")
         p.add_argument("--dataset", required=True, help="a LeRobot dataset folder, e.g. CONVERTED/long_horizon")
         p.add_argument("--episodes", help="comma-separated episode keys (LH_5,LH_7); default: all")
-        p.add_argument("--output", required=True, help="output folder")
-        if name == "segment":
-            p.add_argument("--fps", type=int, default=20, help="frame rate for the timeline's time axis")
+        p.add_argument("--output", required=True, help="output folder (its other files are kept; never inside the dataset or policy)")
         p.set_defaults(func=func)
     return parser
 

@@ -19,6 +19,7 @@ import torch
 
 from lerobot.processor import PolicyProcessorPipeline
 from lerobot.utils.constants import POLICY_PREPROCESSOR_DEFAULT_NAME
+from lerobot_dexskills.atomic_output import output_files
 from lerobot_dexskills.evaluation.smoothing import smooth_offline
 from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy
 
@@ -35,20 +36,43 @@ class EpisodePrediction:
 
 
 def load_policy(path: str | Path, device: str = "cpu") -> tuple[DexSkillsPolicy, PolicyProcessorPipeline]:
-    """A trained policy (eval mode) and its saved preprocessor, e.g. `OUT/checkpoints/last/pretrained_model`."""
+    """A trained policy (eval mode) and its saved preprocessor, e.g. `OUT/checkpoints/last/pretrained_model`.
+
+    Any checkpoint that does not load (truncated weights, a config of another policy type or
+    with fields of the wrong type) is one `ValueError` naming the folder, as are non-finite
+    weights or normaliser statistics, which would silently turn every prediction into skill 0.
+    """
     path = Path(path)
     if not (path / "config.json").is_file():
         raise FileNotFoundError(f"{path}: no config.json; expected a saved dexskills policy (…/pretrained_model)")
-    policy = DexSkillsPolicy.from_pretrained(path)
+    try:
+        policy = DexSkillsPolicy.from_pretrained(path)
+        preprocessor = PolicyProcessorPipeline.from_pretrained(
+            path, config_filename=f"{POLICY_PREPROCESSOR_DEFAULT_NAME}.json", overrides={"device_processor": {"device": device}}
+        )
+    except Exception as exc:  # draccus, safetensors and torch fail in many ways on a bad checkpoint
+        reason = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ValueError(f"{path}: not a loadable dexskills policy ({type(exc).__name__}: {reason})") from None
     policy.to(device).eval()
-    preprocessor = PolicyProcessorPipeline.from_pretrained(
-        path, config_filename=f"{POLICY_PREPROCESSOR_DEFAULT_NAME}.json", overrides={"device_processor": {"device": device}}
-    )
+    for name, tensor in [*policy.state_dict().items(), *_processor_tensors(preprocessor)]:
+        if tensor.is_floating_point() and not torch.isfinite(tensor).all():
+            raise ValueError(f"{path}: {name} holds NaN/Inf values; expected a finite trained checkpoint")
     return policy, preprocessor
 
 
-def read_episodes(root: str | Path, keys: list[str], episodes: list[str] | None = None) -> dict[str, dict[str, np.ndarray]]:
-    """Frames of each episode of a local LeRobot dataset: {episode key: {column: [T, ...]}}."""
+def _processor_tensors(pipeline: PolicyProcessorPipeline) -> list[tuple[str, torch.Tensor]]:
+    """The normaliser statistics (and any other tensor state) of a processor pipeline."""
+    out = []
+    for step in pipeline.steps:
+        state = step.state_dict() if hasattr(step, "state_dict") else {}
+        out += [(f"{type(step).__name__}.{k}", torch.as_tensor(v)) for k, v in state.items()]
+    return out
+
+
+def read_episodes(root: str | Path, keys: list[str], episodes: list[str] | None = None,
+                  shapes: dict[str, tuple[int, ...]] | None = None) -> dict[str, dict[str, np.ndarray]]:
+    """Frames of each episode of a local LeRobot dataset: {episode key: {column: [T, ...]}}, each
+    column checked finite and of the per-frame shape in `shapes` (where given)."""
     root = Path(root)
     files = sorted((root / "data").glob("*/*.parquet"))
     if not files:
@@ -59,13 +83,23 @@ def read_episodes(root: str | Path, keys: list[str], episodes: list[str] | None 
     missing = [k for k in keys if k not in df.columns]
     if missing:
         raise ValueError(f"{root}: dataset lacks column(s) {missing} the policy needs")
-    out = {}
+    out, seen = {}, {}
     for ep, frames in df.sort_values(["episode_index", "frame_index"]).groupby("episode_index", sort=True):
         m = _KEY_RE.match(task_of[frames["task_index"].iloc[0]])
         key = m.group(1) if m else f"episode_{ep}"
+        if key in seen:
+            raise ValueError(f"{root}: episodes {seen[key]} and {ep} both have the key {key}; expected one episode per key")
+        seen[key] = ep
         if episodes is not None and key not in episodes:
             continue
         cols = {k: np.stack(frames[k].to_numpy()).astype(np.float32) for k in keys}
+        for k, x in cols.items():
+            if shapes and x.shape[1:] != shapes[k]:
+                raise ValueError(f"{root}: column {k} has shape {list(x.shape[1:])} per frame; the policy expects {list(shapes[k])}")
+            if not np.isfinite(x).all():
+                frame, dim = map(int, np.argwhere(~np.isfinite(x))[0])
+                raise ValueError(f"{root}: episode {key} column {k} holds NaN/Inf (first at frame {frame}, dim {dim}); "
+                                 "expected finite values")
         cols["skill.index"] = frames["skill.index"].to_numpy() if "skill.index" in frames else np.full(len(frames), -1)
         cols["frame_index"] = frames["frame_index"].to_numpy()
         out[key] = cols
@@ -99,10 +133,33 @@ def predict_episode(policy: DexSkillsPolicy, preprocessor: PolicyProcessorPipeli
     return EpisodePrediction(key, cols["skill.index"].astype(np.int64), probs_all, smoothed, np.concatenate(feats))
 
 
+def dataset_fps(root: str | Path) -> int:
+    """The frame rate a LeRobot dataset declares in `meta/info.json`."""
+    info_path = Path(root) / "meta" / "info.json"
+    try:
+        fps = json.loads(info_path.read_text())["fps"]
+    except (OSError, ValueError, KeyError) as exc:
+        raise ValueError(f"{info_path}: cannot read the dataset's fps ({type(exc).__name__}: {exc})") from None
+    if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not fps > 0:
+        raise ValueError(f"{info_path} [fps]: expected a positive frame rate, got {fps!r}")
+    return int(fps) if float(fps).is_integer() else fps
+
+
 def segment_dataset(policy_path: str | Path, dataset_root: str | Path, episodes: list[str] | None = None) -> list[EpisodePrediction]:
+    """Predictions for every episode (or those keyed in `episodes`), after checking that the
+    dataset's frame rate is the policy's (its windows and smoothing are in frames)."""
     policy, preprocessor = load_policy(policy_path)
-    data = read_episodes(dataset_root, list(policy.config.input_features), episodes)
-    return [predict_episode(policy, preprocessor, cols, key) for key, cols in data.items()]
+    fps = dataset_fps(dataset_root)
+    if fps != policy.config.fps:
+        raise ValueError(f"{dataset_root}: recorded at {fps} fps, but the policy {policy_path} was trained at "
+                         f"{policy.config.fps} fps; resample the dataset or train at its rate")
+    shapes = {k: tuple(ft.shape) for k, ft in policy.config.input_features.items()}
+    data = read_episodes(dataset_root, list(policy.config.input_features), episodes, shapes)
+    preds = [predict_episode(policy, preprocessor, cols, key) for key, cols in data.items()]
+    for p in preds:
+        if not np.isfinite(p.probs).all():
+            raise ValueError(f"{policy_path}: the segmenter's probabilities for episode {p.key} are not finite")
+    return preds
 
 
 def predictions_frame(preds: list[EpisodePrediction]) -> pd.DataFrame:
@@ -114,21 +171,26 @@ def predictions_frame(preds: list[EpisodePrediction]) -> pd.DataFrame:
     ], ignore_index=True)
 
 
-def write_segmentation(preds: list[EpisodePrediction], output: str | Path, *, fps: int) -> Path:
-    """`predictions.parquet` plus a timeline per episode, the confusion matrix and a t-SNE."""
+def write_segmentation(preds: list[EpisodePrediction], output: str | Path, *, fps: float) -> Path:
+    """`predictions.parquet` plus a timeline per episode, the confusion matrix and a t-SNE.
+
+    Everything is written into a staging folder first and each file then moved into
+    `output` (kept with its other files, e.g. an `evaluate`'s metrics.json), so a failure
+    midway leaves the previous files as they were."""
     from lerobot_dexskills.evaluation.plots import plot_confusion, plot_timeline, plot_tsne
 
-    output = Path(output)
-    output.mkdir(parents=True, exist_ok=True)
-    predictions_frame(preds).to_parquet(output / "predictions.parquet", index=False)
-    for p in preds:
-        plot_timeline(p.skill_true, p.skill_pred, output / f"timeline_{p.key}.png", title=p.key, fps=fps)
-    labelled = [(p.skill_true[p.skill_true >= 0], p.skill_pred[p.skill_true >= 0], p.label_features[p.skill_true >= 0]) for p in preds]
-    y_true = np.concatenate([t for t, _, _ in labelled])
-    if len(y_true):
-        plot_confusion(y_true, np.concatenate([q for _, q, _ in labelled]), output / "confusion_matrix.png")
-        plot_tsne(np.concatenate([f for _, _, f in labelled]), y_true, output / "tsne.png", title="label-decoder features, coloured by ground truth")
-    return output / "predictions.parquet"
+    if not fps > 0:
+        raise ValueError(f"fps must be positive for the timelines' time axis, got {fps}")
+    with output_files(output) as stage:
+        predictions_frame(preds).to_parquet(stage / "predictions.parquet", index=False)
+        for p in preds:
+            plot_timeline(p.skill_true, p.skill_pred, stage / f"timeline_{p.key}.png", title=p.key, fps=fps)
+        labelled = [(p.skill_true[p.skill_true >= 0], p.skill_pred[p.skill_true >= 0], p.label_features[p.skill_true >= 0]) for p in preds]
+        y_true = np.concatenate([t for t, _, _ in labelled])
+        if len(y_true):
+            plot_confusion(y_true, np.concatenate([q for _, q, _ in labelled]), stage / "confusion_matrix.png")
+            plot_tsne(np.concatenate([f for _, _, f in labelled]), y_true, stage / "tsne.png", title="label-decoder features, coloured by ground truth")
+    return Path(output) / "predictions.parquet"
 
 
 def evaluate(preds: list[EpisodePrediction], output: str | Path) -> dict:
@@ -139,7 +201,6 @@ def evaluate(preds: list[EpisodePrediction], output: str | Path) -> dict:
     if not labelled:
         raise ValueError("no labelled frames to evaluate: the dataset carries no ground truth (skill.index is -1 everywhere)")
     metrics = pooled_and_per_episode({p.key: (p.skill_true, p.skill_pred) for p in labelled})
-    output = Path(output)
-    output.mkdir(parents=True, exist_ok=True)
-    (output / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    with output_files(output) as stage:
+        (stage / "metrics.json").write_text(json.dumps(metrics, indent=2))
     return metrics

@@ -1,0 +1,151 @@
+"""`segment` / `evaluate` on bad checkpoints and datasets: one clear line, exit 2, nothing written.
+
+Runs on a synthetic release (no real data needed) with a policy trained for 2 steps by the
+real `dexskills train` loop.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+import torch
+from safetensors.torch import load_file, save_file
+
+from conversions.convert import convert
+from lerobot_dexskills.cli import main
+from tests.release_factory import make_release
+
+TINY = ["--policy.encoder_dims=[32,32]", "--policy.latent_dim=16", "--policy.label_decoder_dims=[16]", "--policy.skill_bank_hidden_dims=[16]"]
+
+
+@pytest.fixture(scope="module")
+def setup(tmp_path_factory) -> tuple[Path, Path]:
+    """(checkpoint, long-horizon dataset) from a synthetic release."""
+    base = tmp_path_factory.mktemp("segbad")
+    out = base / "converted"
+    convert(make_release(base / "raw"), out)
+    run = subprocess.run(
+        [str(Path(sys.executable).parent / "dexskills"), "train", "--policy.type=dexskills", "--policy.device=cpu",
+         "--policy.push_to_hub=false", "--dataset.repo_id=local/dexskills_primitives", f"--dataset.root={out / 'primitives'}",
+         f"--output_dir={base / 'train'}", "--steps=2", "--batch_size=16", "--num_workers=0", "--save_freq=2",
+         "--wandb.enable=false", *TINY],
+        capture_output=True, text=True, timeout=600, env={**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"},
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr[-3000:]
+    return base / "train" / "checkpoints" / "last" / "pretrained_model", out / "long_horizon"
+
+
+def _copy(src: Path, dst: Path) -> Path:
+    shutil.copytree(src, dst)
+    return dst
+
+
+def _edit_json(path: Path, **changes) -> None:
+    data = json.loads(path.read_text())
+    data.update(changes)
+    path.write_text(json.dumps(data))
+
+
+def _break_checkpoint(ckpt: Path, case: str) -> str:
+    """Apply one defect to a checkpoint copy; return text the error must contain."""
+    weights = ckpt / "model.safetensors"
+    if case == "truncated_weights":
+        weights.write_bytes(weights.read_bytes()[:100])
+        return "not a loadable dexskills policy"
+    if case == "empty_weights":
+        weights.write_bytes(b"")
+        return "not a loadable dexskills policy"
+    if case == "nan_weights":
+        state = load_file(weights)
+        name = next(k for k, v in state.items() if v.is_floating_point() and v.numel() > 1)
+        state[name][0] = float("nan")
+        save_file(state, weights)
+        return f"{name} holds NaN/Inf values"
+    if case == "nan_stats":
+        stats = next(ckpt.glob("policy_preprocessor_step_*.safetensors"))
+        state = load_file(stats)
+        name = next(k for k in state if k.endswith("std") or k.endswith("mean"))
+        state[name] = torch.full_like(state[name], float("nan"))
+        save_file(state, stats)
+        return "holds NaN/Inf values"
+    field, value = {"wrong_type": ("latent_dim", "sixteen"), "dims_not_list": ("encoder_dims", 32), "other_type": ("type", "act"),
+                    "unknown_field": ("no_such_field", 1), "negative_window": ("smoothing_window_s", -1.0)}[case]
+    _edit_json(ckpt / "config.json", **{field: value})
+    return "not a loadable dexskills policy"
+
+
+CHECKPOINT_CASES = ["truncated_weights", "empty_weights", "nan_weights", "nan_stats", "wrong_type", "dims_not_list",
+                    "other_type", "unknown_field", "negative_window"]
+
+
+@pytest.mark.parametrize("command", ["segment", "evaluate"])
+@pytest.mark.parametrize("case", CHECKPOINT_CASES)
+def test_bad_checkpoint(case, command, setup, tmp_path, capsys):
+    ckpt, lh = setup
+    bad = _copy(ckpt, tmp_path / "ckpt")
+    expect = _break_checkpoint(bad, case)
+    out = tmp_path / "out"
+    assert main([command, "--policy", str(bad), "--dataset", str(lh), "--output", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(bad) in err and expect in err, err
+    assert not out.exists()
+
+
+def _nan_frame(ds: Path) -> str:
+    path = next((ds / "data").glob("*/*.parquet"))
+    df = pd.read_parquet(path)
+    row = np.array(df.at[3, "observation.state"], dtype=np.float32)
+    row[5] = np.nan
+    df.at[3, "observation.state"] = row
+    df.to_parquet(path, index=False)
+    return "column observation.state holds NaN/Inf (first at frame 3, dim 5)"
+
+
+def _fps(ds: Path) -> str:
+    _edit_json(ds / "meta" / "info.json", fps=50)
+    return "recorded at 50 fps, but the policy"
+
+
+def _duplicate_key(ds: Path) -> str:
+    tasks = pd.read_parquet(ds / "meta" / "tasks.parquet")
+    tasks.index = [tasks.index[0]] * len(tasks)
+    tasks.to_parquet(ds / "meta" / "tasks.parquet")
+    return "both have the key LH_1"
+
+
+@pytest.mark.parametrize("breaker", [_nan_frame, _fps, _duplicate_key], ids=["nan_frame", "fps", "duplicate_key"])
+def test_bad_dataset(breaker, setup, tmp_path, capsys):
+    ckpt, lh = setup
+    ds = _copy(lh, tmp_path / "lh")
+    expect = breaker(ds)
+    out = tmp_path / "out"
+    assert main(["segment", "--policy", str(ckpt), "--dataset", str(ds), "--output", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and expect in err, err
+    assert not out.exists()
+
+
+def test_episode_list_spaces_output_overlap_and_shared_folder(setup, tmp_path, capsys):
+    ckpt, lh = setup
+    out = tmp_path / "seg"
+    assert main(["segment", "--policy", str(ckpt), "--dataset", str(lh), "--episodes", "LH_1, LH_3", "--output", str(out)]) == 0
+    assert set(pd.read_parquet(out / "predictions.parquet")["episode"]) == {"LH_1", "LH_3"}
+    assert main(["evaluate", "--policy", str(ckpt), "--dataset", str(lh), "--output", str(out)]) == 0
+    assert {"predictions.parquet", "metrics.json", "timeline_LH_1.png"} <= {p.name for p in out.iterdir()}
+    capsys.readouterr()
+
+    assert main(["segment", "--policy", str(ckpt), "--dataset", str(lh), "--episodes", "LH_1,,LH_3", "--output", str(out)]) == 2
+    assert "expected comma-separated episode keys" in capsys.readouterr().err
+    before = sorted(p.name for p in lh.rglob("*"))
+    for inside in (lh / "seg", ckpt / "seg"):
+        assert main(["segment", "--policy", str(ckpt), "--dataset", str(lh), "--output", str(inside)]) == 2
+        assert "overlaps the input" in capsys.readouterr().err
+    assert sorted(p.name for p in lh.rglob("*")) == before
