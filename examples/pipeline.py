@@ -22,7 +22,7 @@ import pandas as pd
 
 from lerobot_dexskills.cli import main as dexskills
 from lerobot_dexskills.evaluation.metrics import pooled_and_per_episode
-from lerobot_dexskills.evaluation.paper import TEST_RECORDINGS
+from lerobot_dexskills.evaluation.paper import DEV_RECORDINGS, TEST_RECORDINGS
 from lerobot_dexskills.training import RECOMMENDED_EPOCHS, recommended_train_args
 
 def step(*argv: str) -> None:
@@ -61,12 +61,17 @@ def main() -> None:
 
     metrics = json.loads((seg / "metrics.json").read_text())
     preds = pd.read_parquet(seg / "predictions.parquet")
-    test = {k: (g["skill_true"].to_numpy(), g["skill_pred"].to_numpy()) for k, g in preds.groupby("episode") if k in TEST_RECORDINGS}
-    pooled_test = pooled_and_per_episode(test)["pooled"]
-    print("\n| recording | accuracy | mean IoU | edit | F1@50 |\n|---|---|---|---|---|")
-    rows = [*metrics["per_episode"].items(), ("pooled, all", metrics["pooled"]), ("pooled, test recordings", pooled_test)]
+    labelled = {k: (g["skill_true"].to_numpy(), g["skill_pred"].to_numpy()) for k, g in preds.groupby("episode")
+                if k in metrics["per_episode"]}
+    rows = [*metrics["per_episode"].items(), ("pooled, all", metrics["pooled"])]
+    for name, keys in (("dev", DEV_RECORDINGS), ("test", TEST_RECORDINGS)):
+        if subset := {k: v for k, v in labelled.items() if k in keys}:  # a release may hold other recordings
+            rows.append((f"pooled, {name} recordings ({len(subset)})", pooled_and_per_episode(subset)["pooled"]))
+    print("\n| recording | accuracy | mean IoU | edit | F1@50 | mean IoU, union of classes | edit, all frames | F1@50, all frames |\n"
+          "|---|---|---|---|---|---|---|---|")
     for key, m in rows:
-        print(f"| {key} | {m['accuracy']:.3f} | {m['mean_iou']:.3f} | {m['edit']:.1f} | {m['f1@50']:.3f} |")
+        print(f"| {key} | {m['accuracy']:.3f} | {m['mean_iou']:.3f} | {m['edit']:.1f} | {m['f1@50']:.3f} | "
+              f"{m['mean_iou_union']:.3f} | {m['edit_all_frames']:.1f} | {m['f1@50_all_frames']:.3f} |")
     print("\n" + "\n".join(f"{k}: {v:.0f} s" for k, v in timings.items()))
     print(f"policy: {ckpt}\nsegmentation: {seg}")
 

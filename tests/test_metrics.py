@@ -104,7 +104,7 @@ def test_perfect_prediction_scores_one_everywhere():
     y = [0, 0, 0, 1, 1, 2, 2, 2]
     m = segmentation_metrics(y, y)
     assert set(m) == set(METRIC_KEYS)
-    assert m == {k: (100.0 if k == "edit" else 1.0) for k in METRIC_KEYS}
+    assert m == {k: (100.0 if k.startswith("edit") else 1.0) for k in METRIC_KEYS}
 
 
 # GT: 10 x class 0, 10 x class 1. Prediction: one spurious class-1 frame at index 4.
@@ -150,8 +150,9 @@ def test_class_only_in_predictions_lowers_macro_precision_not_mean_iou():
     assert m["precision"] == approx((1 + 1 + 0) / 3)
     assert m["recall"] == approx((0.75 + 1 + 0) / 3)
     assert m["f1"] == approx((6 / 7 + 1 + 0) / 3)
-    # mean IoU over GT classes {0, 1} only: (3/4 + 4/4) / 2
+    # mean IoU over GT classes {0, 1} only: (3/4 + 4/4) / 2; over the union {0, 1, 2}: class 2 IoU 0
     assert m["mean_iou"] == approx(0.875)
+    assert m["mean_iou_union"] == approx((0.75 + 1 + 0) / 3)
     # segments pred [0, 2, 1] vs true [0, 1]: one insertion -> (1 - 1/3) * 100
     assert m["edit"] == approx(200 / 3)
     # 0:[0,3) IoU 3/4 tp; 2:[3,4) fp; 1:[4,8) IoU 1 tp -> P 2/3, R 1, F1 0.8
@@ -179,6 +180,14 @@ def test_unlabelled_frames_are_excluded_and_split_segments():
     # -> tp 2, fp 1, fn 0 -> F1 0.8
     for k in ("f1@10", "f1@25", "f1@50"):
         assert m[k] == approx(0.8)
+    # all frames (MS-TCN): pred segments 1:[0,2) 0:[2,4) 1:[4,8) 0:[8,9) vs true 0:[2,5) 1:[6,8)
+    # edit: [1, 0, 1, 0] vs [0, 1] -> Levenshtein 2, max 4 -> 50
+    assert m["edit_all_frames"] == approx(50.0)
+    # 1:[0,2) fp (no overlap); 0:[2,4) IoU 2/3 tp; 1:[4,8) IoU 2/4 with GT 1:[6,8): tp at 0.10,
+    # 0.25 and 0.50; 0:[8,9) fp -> tp 2, fp 2, fn 0 -> P 1/2, R 1, F1 2/3
+    for k in ("f1@10", "f1@25", "f1@50"):
+        assert m[f"{k}_all_frames"] == approx(2 / 3)
+    assert m["mean_iou_union"] == m["mean_iou"]  # no class only predicted on labelled frames
 
 
 def test_pooled_concatenates_frames_averages_edit_and_sums_segment_counts():
@@ -199,6 +208,8 @@ def test_pooled_concatenates_frames_averages_edit_and_sums_segment_counts():
     # tp/fp/fn: a (2, 0, 0) + b (2, 2, 0) = (4, 2, 0) -> P 2/3, R 1 -> F1 0.8 (mean of F1s would be 0.833)
     for k in ("f1@10", "f1@25", "f1@50"):
         assert pooled[k] == approx(0.8)
+        assert pooled[f"{k}_all_frames"] == approx(0.8)  # no gaps: both definitions agree
+    assert pooled["edit_all_frames"] == pooled["edit"]
     json.dumps(out)
     assert all(type(v) is float for m in [pooled, *out["per_episode"].values()] for v in m.values())
 

@@ -15,6 +15,7 @@ import torch
 from safetensors.torch import load_file
 
 from lerobot_dexskills.cli import main
+from lerobot_dexskills.evaluation.metrics import METRIC_KEYS
 from lerobot_dexskills.segmentation import load_policy
 
 BIN = Path(sys.executable).parent
@@ -84,9 +85,10 @@ def test_segment_and_evaluate_write_predictions_pictures_and_metrics(trained, co
 
     assert main(["evaluate", "--policy", str(ckpt), "--dataset", str(lh), "--output", str(tmp_path / "ev")]) == 0
     metrics = json.loads((tmp_path / "ev" / "metrics.json").read_text())
-    keys = {"accuracy", "precision", "recall", "f1", "mean_iou", "edit", "f1@10", "f1@25", "f1@50"}
+    keys = set(METRIC_KEYS)
     assert set(metrics["pooled"]) == keys and set(metrics["per_episode"]) == set(converted.recordings)
-    assert all(0 <= metrics["pooled"][k] <= 1 for k in keys - {"edit"}) and 0 <= metrics["pooled"]["edit"] <= 100
+    assert all(0 <= metrics["pooled"][k] <= 1 for k in keys - {"edit", "edit_all_frames"})
+    assert all(0 <= metrics["pooled"][k] <= 100 for k in ("edit", "edit_all_frames"))
 
     assert main(["evaluate", "--policy", str(tmp_path), "--dataset", str(lh), "--output", str(tmp_path / "ev2")]) == 2
     assert "no config.json" in capsys.readouterr().err

@@ -19,6 +19,13 @@ labels between gaps, predicted segments the runs of equal predictions on labelle
 broken wherever an unlabelled frame intervenes (so one prediction spanning a gap counts as
 two segments). Edit compares the segment label sequences of the whole recording.
 
+Strict variants, reported beside (keys named for what they are), because the two choices
+above are more lenient than the definitions they cite: `mean_iou_union` averages the IoU over
+every class in the ground truth OR the predictions of the labelled frames (a class only
+predicted costs an IoU of 0); `edit_all_frames` and `f1@k_all_frames` take the predicted
+segments over ALL frames, as MS-TCN does with its background class: a prediction over an
+unlabelled gap is a segment (a false positive) and one prediction spanning a gap is one segment.
+
 Pooling over episodes: frame metrics concatenate every episode's labelled frames (as the
 authors pool); edit is the mean of the episodes' edit scores and f1@k is computed from the
 true/false positive and false negative counts summed over episodes, as MS-TCN does.
@@ -37,7 +44,9 @@ from lerobot_dexskills.skills import UNLABELLED, edit_distance
 
 OVERLAPS = (10, 25, 50)  # f1@k thresholds, percent IoU
 FRAME_KEYS = ("accuracy", "precision", "recall", "f1", "mean_iou")
-METRIC_KEYS = (*FRAME_KEYS, "edit", *(f"f1@{k}" for k in OVERLAPS))
+PAPER_KEYS = (*FRAME_KEYS, "edit", *(f"f1@{k}" for k in OVERLAPS))
+STRICT_KEYS = ("mean_iou_union", "edit_all_frames", *(f"f1@{k}_all_frames" for k in OVERLAPS))
+METRIC_KEYS = (*PAPER_KEYS, *STRICT_KEYS)
 
 Segments = tuple[np.ndarray, np.ndarray, np.ndarray]  # labels, starts, ends (exclusive)
 Counts = tuple[int, int, int]  # true positives, false positives, false negatives
@@ -52,13 +61,14 @@ def labelled_frames(y_true: ArrayLike, y_pred: ArrayLike) -> tuple[np.ndarray, n
 
 def _frame_metrics(true: np.ndarray, pred: np.ndarray) -> dict[str, float]:
     precision, recall, f1, _ = precision_recall_fscore_support(true, pred, average="macro", zero_division=0)
-    ious = [np.sum((pred == c) & (true == c)) / np.sum((pred == c) | (true == c)) for c in np.unique(true)]
+    iou = {c: np.sum((pred == c) & (true == c)) / np.sum((pred == c) | (true == c)) for c in np.union1d(true, pred)}
     return {
         "accuracy": float(np.mean(true == pred)),
         "precision": float(precision),
         "recall": float(recall),
         "f1": float(f1),
-        "mean_iou": float(np.mean(ious)),
+        "mean_iou": float(np.mean([iou[c] for c in np.unique(true)])),
+        "mean_iou_union": float(np.mean(list(iou.values()))),
     }
 
 
@@ -93,10 +103,11 @@ def _f1_from_counts(counts: Counts) -> float:
     return 2 * precision * recall / (precision + recall) if precision + recall else 0.0
 
 
-def _segment_stats(true: np.ndarray, pred: np.ndarray) -> tuple[float, dict[int, Counts]]:
-    """Edit score and f1 counts per threshold of one recording (y_true may hold gaps)."""
+def _segment_stats(true: np.ndarray, pred: np.ndarray, *, all_frames: bool = False) -> tuple[float, dict[int, Counts]]:
+    """Edit score and f1 counts per threshold of one recording (y_true may hold gaps); the
+    predicted segments are cut at the gaps, or taken over all frames with `all_frames`."""
     true_segs = _segments(true)
-    pred_segs = _segments(np.where(true == UNLABELLED, UNLABELLED, pred))
+    pred_segs = _segments(pred if all_frames else np.where(true == UNLABELLED, UNLABELLED, pred))
     t_names, p_names = [str(v) for v in true_segs[0]], [str(v) for v in pred_segs[0]]
     edit = (1.0 - edit_distance(p_names, t_names) / max(len(p_names), len(t_names))) * 100.0
     return edit, {k: _f1_counts(true_segs, pred_segs, k / 100) for k in OVERLAPS}
@@ -109,13 +120,16 @@ def _checked_pair(y_true: ArrayLike, y_pred: ArrayLike) -> tuple[np.ndarray, np.
     return true, pred
 
 
-def _score(true: np.ndarray, pred: np.ndarray) -> tuple[dict[str, float], dict[int, Counts]]:
-    """Every metric of one checked recording, plus its f1 counts for pooling."""
-    edit, counts = _segment_stats(true, pred)
+def _score(true: np.ndarray, pred: np.ndarray) -> tuple[dict[str, float], dict[str, Counts]]:
+    """Every metric of one checked recording, plus its f1 counts (keyed by metric) for pooling."""
     metrics = _frame_metrics(*labelled_frames(true, pred))
-    metrics["edit"] = edit
-    metrics.update({f"f1@{k}": _f1_from_counts(c) for k, c in counts.items()})
-    return metrics, counts
+    counts: dict[str, Counts] = {}
+    for suffix, all_frames in (("", False), ("_all_frames", True)):
+        edit, per_k = _segment_stats(true, pred, all_frames=all_frames)
+        metrics["edit" + suffix] = edit
+        counts.update({f"f1@{k}{suffix}": c for k, c in per_k.items()})
+    metrics.update({key: _f1_from_counts(c) for key, c in counts.items()})
+    return {k: metrics[k] for k in METRIC_KEYS}, counts
 
 
 def segmentation_metrics(y_true: ArrayLike, y_pred: ArrayLike) -> dict[str, float]:
@@ -131,7 +145,7 @@ def pooled_and_per_episode(
         raise ValueError("episodes must map at least one episode key to (y_true, y_pred)")
     per_episode: dict[str, dict[str, float]] = {}
     trues, preds = [], []
-    totals = {k: np.zeros(3, dtype=np.int64) for k in OVERLAPS}
+    totals: dict[str, np.ndarray] = {}
     for key, (y_true, y_pred) in episodes.items():
         try:
             true, pred = _checked_pair(y_true, y_pred)
@@ -139,11 +153,12 @@ def pooled_and_per_episode(
             raise ValueError(f"episode {key!r}: {err}") from None
         per_episode[key], counts = _score(true, pred)
         for k, c in counts.items():
-            totals[k] += c
+            totals[k] = totals.get(k, np.zeros(3, dtype=np.int64)) + c
         t, p = labelled_frames(true, pred)
         trues.append(t)
         preds.append(p)
     pooled = _frame_metrics(np.concatenate(trues), np.concatenate(preds))
-    pooled["edit"] = float(np.mean([m["edit"] for m in per_episode.values()]))
-    pooled.update({f"f1@{k}": _f1_from_counts(tuple(int(v) for v in totals[k])) for k in OVERLAPS})
-    return {"pooled": pooled, "per_episode": per_episode}
+    for key in ("edit", "edit_all_frames"):
+        pooled[key] = float(np.mean([m[key] for m in per_episode.values()]))
+    pooled.update({key: _f1_from_counts(tuple(int(v) for v in c)) for key, c in totals.items()})
+    return {"pooled": {k: pooled[k] for k in METRIC_KEYS}, "per_episode": per_episode}
