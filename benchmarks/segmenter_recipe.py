@@ -474,7 +474,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--log-every", type=int, default=0)
     ap.add_argument("--json", type=Path, default=None, help="append one JSON line per run here")
     ap.add_argument("--tag", default="")
-    ap.add_argument("--splits", default="dev,test,all", help="splits printed (comma list); use 'dev' while choosing")
+    ap.add_argument("--splits", default="dev", help="splits printed (comma list of dev, test, all); the default prints only the choosing split: ask for test or all explicitly, once a choice is made")
     ap.add_argument("--ensemble", action="store_true", help="also score the mean of the seeds' probabilities")
     defaults = Recipe()
     for name, val in vars(defaults).items():

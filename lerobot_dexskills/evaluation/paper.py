@@ -1,9 +1,9 @@
 """Reference numbers and the recording split used to report them honestly.
 
-`TABLE_III` is the paper's "Comparative Performance Evaluation" (20 recordings; the public
-release holds 10). The default recipe was chosen by looking only at `DEV_RECORDINGS`;
-`TEST_RECORDINGS` were never looked at while choosing it, so numbers on them are the honest
-estimate for unseen recordings.
+`TABLE_III` is the paper's "Comparative Performance Evaluation" (20 tasks; the authors' public
+release holds 19 recordings, of which `../shared` has 10). The default recipe was compared on
+`DEV_RECORDINGS`, but its bench printed `TEST_RECORDINGS` beside them while choosing, so they
+are not a clean held-out split.
 """
 
 from __future__ import annotations
