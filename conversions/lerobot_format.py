@@ -19,11 +19,11 @@ import numpy as np
 import pandas as pd
 from lerobot.datasets import LeRobotDataset
 
-from lerobot_dexskills.layout import ACTION_NAMES, FEATURE_NAMES, FPS, STATE_NAMES
+from lerobot_dexskills.layout import ACTION_NAMES, FEATURE_NAMES, FPS, STATE_NAMES, versioned_features
 from lerobot_dexskills.skills import SKILLS
 
 ROBOT_TYPE = "ur5_allegro"
-FEATURES = {
+FEATURES = versioned_features({
     "observation.state": {"dtype": "float32", "shape": (len(STATE_NAMES),), "names": STATE_NAMES},
     "observation.haptic_features": {"dtype": "float32", "shape": (len(FEATURE_NAMES),), "names": FEATURE_NAMES},
     "action": {"dtype": "float32", "shape": (len(ACTION_NAMES),), "names": ACTION_NAMES},
@@ -31,7 +31,7 @@ FEATURES = {
     # The released sample whose newest frame this is (global row in file-number order for
     # primitives, the sample number for recordings); -1 for rebuilt edge frames.
     "release.sample_index": {"dtype": "int64", "shape": (1,), "names": ["sample_index"]},
-}
+})
 _SUBTASK_FIELDS = ("subtask_names", "subtask_start_times", "subtask_end_times", "subtask_start_frames", "subtask_end_frames")
 
 

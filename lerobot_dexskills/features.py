@@ -14,18 +14,30 @@ on them, so this module rebuilds the features in the release's layout
   quaternion derivative with sign flips removed; the dead-band is 0.02 m/s, as in the
   paper; all four tactile norms are kept.
 
-Fingertip quaternions (both conventions): q and -q are one rotation, but the release's
-quaternions switch sign, all four fingertips at once, between frames of one recording: a
-model reads that as a jump in 16 pose dims and, in the 4.7% of primitive frames (2.6% of
-long-horizon ones) whose 6-sample lag spans a switch, a spike of up to 20 in 16 velocity
-dims. Every frame this module returns is canonical (`canonical_fingertip_quaternions`):
-each quaternion in the hemisphere of a fixed reference orientation per fingertip, and its
-velocity as if no sign had switched. The converted datasets hold the release in this
-form, so recordings of the simulated or real robot match the data a policy was trained on.
-No fixed reference suits every orientation (a hemisphere spans rotations within 180 degrees
-of it): the release's fingertips never come near its edge, but the simulator's scripted
-skills turn the hand further and can still switch sign there, about as often as their raw
-quaternions switched before (0-1 switches per fingertip in a 150-step grasp or pour, raw 0-2).
+Orientations (both conventions): a rotation has two quaternions (q and -q) and, beyond pi,
+two rotation vectors (r and r (1 - 2 pi / |r|)); a fixed choice flips somewhere, and where
+it flips a model sees a jump in the pose dims and a spike in the velocity dims. The
+release's fingertip quaternions switch sign (all four at once) between frames of one
+recording (a spike of up to 20 in 16 velocity dims in 4.7% of primitive frames); the
+simulator's fingers-down hand sits exactly at |r| = pi, where scipy's rotation vector
+wraps (angular-velocity spikes of 62.8 in wipes). Every frame this module returns is
+canonical, with every flip tied to one orientation of the hand that nothing reaches:
+
+* the EE rotation vector is the one whose quaternion lies in the hemisphere of
+  `EE_QUATERNION_REFERENCE` (`canonical_ee_rotvec`; |r| may exceed pi), and the release
+  convention's angular velocity compares it with the representative of the lagged
+  rotation nearest to it, so the difference never spans a wrap;
+* each fingertip quaternion is the one in the hemisphere of its reference
+  `FINGERTIP_HAND_REFERENCE` expressed in the hand's frame (`fingertip_references`), so
+  it turns with the hand and the sign never depends on where the hand points; its
+  velocity is computed as if no sign had switched.
+
+The references are chosen so that every released frame keeps its values (the release's
+quaternions lie at least 0.64 (EE) and 0.57 (fingertips, hand frame) from their
+hemisphere's edge, so converted datasets are unchanged by this choice), and the
+simulator's hand orientations (palm down, fingers down, side grasp tilted up to 2.3 rad
+for pouring) at least 0.34 from the EE hemisphere's edge (40 degrees of rotation). The
+layout version (`layout.FEATURE_LAYOUT_VERSION`) records this form.
 
 Start of a recording: a sample with fewer than 6 samples of history uses the first
 sample as its history, as if the robot rested before recording started (velocity 0 at
@@ -48,7 +60,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -78,14 +90,16 @@ RELEASE_SCALE = 10.0  # the release divides by 0.1 s although 6 samples are 0.3 
 DEAD_BAND = 0.02  # |velocity| below this is direction 0
 COV_EPS = 1e-6  # floor added to the covariance so its log exists when fingertips are still
 _TRIU = np.triu_indices(3)
-# Per fingertip, the principal axis of its quaternions (x, y, z, w) over the release's
-# primitive frames: every released quaternion lies at least 0.66 (|q . ref|) from the
-# boundary of the hemisphere around it, so the choice of sign is never ambiguous.
-FINGERTIP_QUATERNION_REFERENCE = np.array([
-    [0.939, 0.043, -0.229, 0.254],
-    [0.954, 0.015, -0.181, 0.240],
-    [0.958, -0.024, -0.177, 0.224],
-    [-0.076, 0.969, -0.231, 0.042],
+# The hand orientation (x, y, z, w) farthest from every orientation the release and the
+# simulator's tasks reach (a maximin over their quaternions, see the module docstring).
+EE_QUATERNION_REFERENCE = np.array([0.387, 0.0, 0.311, 0.868])
+# Per fingertip, its reference orientation relative to the hand, q_ee^-1 q_tip (x, y, z, w):
+# the maximin over the release's (signed as converted) and the simulator's quaternions.
+FINGERTIP_HAND_REFERENCE = np.array([
+    [0.191, 0.172, -0.229, 0.939],
+    [0.244, 0.185, -0.154, 0.940],
+    [0.255, 0.129, -0.173, 0.943],
+    [-0.360, 0.414, -0.781, -0.298],
 ])
 
 _SHAPES: dict[str, tuple[int, ...]] = {
@@ -164,14 +178,50 @@ def _triu_logcov(points: np.ndarray) -> np.ndarray:
     return logm[:, *_TRIU]
 
 
+def _quat_mul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product of (x, y, z, w) quaternions, broadcast over leading axes."""
+    (ax, ay, az, aw), (bx, by, bz, bw) = np.moveaxis(a, -1, 0), np.moveaxis(b, -1, 0)
+    return np.stack([aw * bx + ax * bw + ay * bz - az * by, aw * by - ax * bz + ay * bw + az * bx,
+                     aw * bz + ax * by - ay * bx + az * bw, aw * bw - ax * bx - ay * by - az * bz], axis=-1)  # fmt: skip
+
+
+def _rotvec_quat(rotvec: np.ndarray) -> np.ndarray:
+    """[..., 3] rotation vectors -> [..., 4] (x, y, z, w) quaternions, w = cos(|r| / 2) (any |r|)."""
+    angle = np.linalg.norm(rotvec, axis=-1, keepdims=True)
+    return np.concatenate([0.5 * np.sinc(angle / (2 * np.pi)) * rotvec, np.cos(angle / 2)], axis=-1)
+
+
+def _other_branch(rotvec: np.ndarray) -> np.ndarray:
+    """The rotation vector of the same rotation with the other quaternion sign: r (1 - 2 pi / |r|)."""
+    angle = np.linalg.norm(rotvec, axis=-1, keepdims=True)
+    return rotvec * (1 - 2 * np.pi / np.where(angle > 0, angle, 1.0))
+
+
+def canonical_ee_rotvec(rotvec: np.ndarray) -> np.ndarray:
+    """[..., 3] EE rotation vectors on the branch whose quaternion lies in the hemisphere of
+    `EE_QUATERNION_REFERENCE` (values already on it are returned bit for bit; idempotent)."""
+    rotvec = np.asarray(rotvec, dtype=np.float64)
+    flip = (_rotvec_quat(rotvec) @ EE_QUATERNION_REFERENCE < 0)[..., None]
+    return np.where(flip, _other_branch(rotvec), rotvec)
+
+
+def fingertip_references(ee_rotvec: np.ndarray) -> np.ndarray:
+    """[..., 3] canonical EE rotation vectors -> [..., 4, 4]: each fingertip's reference
+    quaternion in the base frame, `FINGERTIP_HAND_REFERENCE` turned with the hand."""
+    return _quat_mul(_rotvec_quat(ee_rotvec)[..., None, :], FINGERTIP_HAND_REFERENCE)
+
+
 def _velocities(raw: RawSignals, then: RawSignals, convention: Convention
                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """EE linear, EE angular and fingertip [T,4,7] velocities of `raw` against `then`, the
-    samples LAG earlier, in the chosen convention."""
+    samples LAG earlier, in the chosen convention (EE rotation vectors canonical)."""
     pose, pose_then = raw.fingertip_pose, then.fingertip_pose
     if convention == "release":
+        rotvec_then, other = then.ee_rotvec, _other_branch(then.ee_rotvec)
+        nearer = np.linalg.norm(other - raw.ee_rotvec, axis=-1) < np.linalg.norm(rotvec_then - raw.ee_rotvec, axis=-1)
+        rotvec_then = np.where(nearer[:, None], other, rotvec_then)  # never a difference across a wrap
         return (-RELEASE_SCALE * (raw.ee_pos - then.ee_pos),
-                -RELEASE_SCALE * (raw.ee_rotvec - then.ee_rotvec),
+                -RELEASE_SCALE * (raw.ee_rotvec - rotvec_then),
                 RELEASE_SCALE * np.abs(pose - pose_then))
     if convention != "physical":
         raise ValueError(f"convention must be 'release' or 'physical', got {convention!r}")
@@ -186,8 +236,9 @@ def _velocities(raw: RawSignals, then: RawSignals, convention: Convention
 
 def canonical_fingertip_quaternions(features: np.ndarray, convention: Convention = "release") -> np.ndarray:
     """Haptic features [..., 83] with each fingertip quaternion q replaced by +-q, the one
-    in the hemisphere of FINGERTIP_QUATERNION_REFERENCE, and its velocity dims made free of
-    sign flips between t-6 and t (a copy; idempotent).
+    in the hemisphere of its reference turned with the hand (`fingertip_references` of the
+    frame's EE rotation vector, dims 6-8), and its velocity dims made free of sign flips
+    between t-6 and t (a copy; idempotent).
 
     Per frame, no history needed: in the release convention the velocity is v = 10|a - b|
     of unit quaternions a (now) and b (6 samples ago), so |a - b|^2 = sum (v/10)^2 > 2
@@ -198,7 +249,8 @@ def canonical_fingertip_quaternions(features: np.ndarray, convention: Convention
     pose = out[..., FEAT_FINGERTIP_POSE].reshape(*out.shape[:-1], 4, 7)
     vel = out[..., FEAT_FINGERTIP_VEL].reshape(*out.shape[:-1], 4, 7)
     quat, quat_vel = pose[..., 3:], vel[..., 3:]
-    sign = np.where(np.sum(quat * FINGERTIP_QUATERNION_REFERENCE, axis=-1, keepdims=True) < 0, -1.0, 1.0)
+    reference = fingertip_references(canonical_ee_rotvec(out[..., FEAT_EE_ROTVEC]))
+    sign = np.where(np.sum(quat * reference, axis=-1, keepdims=True) < 0, -1.0, 1.0)
     if convention == "release":
         flipped = (np.square(quat_vel, dtype=np.float64).sum(-1) > 2 * RELEASE_SCALE**2)[..., None]
         quat_vel[...] = np.where(flipped, np.abs(2 * RELEASE_SCALE * np.abs(quat) - quat_vel), quat_vel)
@@ -212,7 +264,13 @@ def canonical_fingertip_quaternions(features: np.ndarray, convention: Convention
 
 def compute_features(raw: RawSignals, convention: Convention = "release") -> tuple[np.ndarray, np.ndarray]:
     """State [T,27] and haptic features [T,83] in the release's layout (see module doc)."""
+    raw = _canonical(raw)
     return _features(raw, _lagged(raw), convention)
+
+
+def _canonical(raw: RawSignals) -> RawSignals:
+    """`raw` with its EE rotation vectors on the canonical branch (`canonical_ee_rotvec`)."""
+    return replace(raw, ee_rotvec=canonical_ee_rotvec(raw.ee_rotvec))
 
 
 def _features(raw: RawSignals, then: RawSignals, convention: Convention) -> tuple[np.ndarray, np.ndarray]:
@@ -266,6 +324,7 @@ class HapticFeatureExtractor:
             if missing:
                 raise ValueError(f"step: frame lacks {sorted(missing)}")
             sample = RawSignals(**{name: np.asarray(frame[name])[None] for name in _SHAPES})
+        sample = _canonical(sample)
         self._history.append(sample)
         state, feat = _features(sample, self._history[0], self.convention)
         return state[0], feat[0]

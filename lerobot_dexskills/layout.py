@@ -54,3 +54,33 @@ FEAT_POS_LOGCOV = slice(71, 77)
 FEAT_VEL_LOGCOV = slice(77, 83)
 
 assert STATE_DIM == 27 and FEATURE_DIM == 83 and ACTION_DIM == 9
+
+# Version of how `observation.state` / `observation.haptic_features` are computed
+# (`lerobot_dexskills.features`): a model trained on one version reads another wrongly.
+#   1  the release as shipped (fingertip quaternions switch sign between frames);
+#   2  canonical fingertip quaternions (a fixed base-frame reference per fingertip);
+#   3  EE rotation vector on one branch, release angular velocity without the +-pi wrap,
+#      fingertip quaternion signs referenced to the hand (released frames equal version 2's,
+#      the simulator's and robot's differ).
+# Datasets carry it on their `observation.haptic_features` feature in meta/info.json (the
+# one place LeRobot keeps extra metadata through every rewrite of info.json); the dexskills
+# policy in its config (`feature_layout_version`).
+FEATURE_LAYOUT_VERSION = 3
+VERSION_KEY = "feature_layout_version"
+HAPTIC_KEY = "observation.haptic_features"
+
+
+def versioned_features(features: dict[str, dict]) -> dict[str, dict]:
+    """Dataset `features` with this code's FEATURE_LAYOUT_VERSION on the haptic feature
+    (what every writer of release-layout datasets passes to `LeRobotDataset.create`)."""
+    return features | {HAPTIC_KEY: features[HAPTIC_KEY] | {VERSION_KEY: FEATURE_LAYOUT_VERSION}}
+
+
+def check_feature_layout(version: int, features: dict[str, dict], what: str) -> None:
+    """Refuse a dataset (its `features`, e.g. `meta.features`) whose layout version is not
+    `version` (a policy's): its features were computed differently from the policy's."""
+    found = features.get(HAPTIC_KEY, {}).get(VERSION_KEY)
+    if found != version:
+        recorded = f"feature layout version {found}" if found is not None else "no feature layout version (written before versions were recorded)"
+        raise ValueError(f"{what} has {recorded}, the policy expects version {version}: "
+                         "re-convert or re-record the dataset with this lerobot-dexskills")

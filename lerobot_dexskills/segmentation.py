@@ -21,6 +21,7 @@ from lerobot.processor import PolicyProcessorPipeline
 from lerobot.utils.constants import POLICY_PREPROCESSOR_DEFAULT_NAME
 from lerobot_dexskills.atomic_output import output_files
 from lerobot_dexskills.evaluation.smoothing import smooth_offline
+from lerobot_dexskills.layout import check_feature_layout
 from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy
 
 _KEY_RE = re.compile(r"^(LH_\d+):")
@@ -153,6 +154,8 @@ def segment_dataset(policy_path: str | Path, dataset_root: str | Path, episodes:
     if fps != policy.config.fps:
         raise ValueError(f"{dataset_root}: recorded at {fps} fps, but the policy {policy_path} was trained at "
                          f"{policy.config.fps} fps; resample the dataset or train at its rate")
+    features = json.loads((Path(dataset_root) / "meta" / "info.json").read_text()).get("features", {})
+    check_feature_layout(policy.config.feature_layout_version, features, f"the dataset {dataset_root}")
     shapes = {k: tuple(ft.shape) for k, ft in policy.config.input_features.items()}
     data = read_episodes(dataset_root, list(policy.config.input_features), episodes, shapes)
     preds = [predict_episode(policy, preprocessor, cols, key) for key, cols in data.items()]

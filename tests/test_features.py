@@ -10,8 +10,8 @@ from scipy.spatial.transform import Rotation
 
 from conversions.release import default_release_dir
 from lerobot_dexskills.features import (
-    FINGERTIP_QUATERNION_REFERENCE, HapticFeatureExtractor, RawSignals, canonical_fingertip_quaternions,
-    compute_features, raw_from_release,
+    HapticFeatureExtractor, RawSignals, canonical_ee_rotvec, canonical_fingertip_quaternions, compute_features,
+    fingertip_references, raw_from_release,
 )
 from lerobot_dexskills.layout import (
     FEAT_EE_ANGVEL, FEAT_EE_DIR, FEAT_EE_VEL, FEAT_FINGERTIP_POSE, FEAT_FINGERTIP_VEL, FEAT_POS_LOGCOV, FEAT_UNUSED,
@@ -70,12 +70,13 @@ def test_physical_units() -> None:
 
 
 def turning_tips(T: int = 60) -> RawSignals:
-    """Fingertips turning smoothly (0.6 rad about z) from the reference orientations, their
+    """Fingertips turning smoothly (0.6 rad about z) from their reference orientations, their
     quaternions' sign switched over samples 20-40 (all four at once, as in the release)."""
     raw = synthetic(T)
     turn = Rotation.from_rotvec(np.outer(np.linspace(0.0, 0.6, T), [0.0, 0.0, 1.0]))
-    for tip, ref in enumerate(FINGERTIP_QUATERNION_REFERENCE):
-        raw.fingertip_pose[:, tip, 3:] = (Rotation.from_quat(ref) * turn).as_quat()
+    refs = fingertip_references(canonical_ee_rotvec(raw.ee_rotvec))
+    for tip in range(4):
+        raw.fingertip_pose[:, tip, 3:] = (Rotation.from_quat(refs[:, tip]) * turn).as_quat()
     raw.fingertip_pose[20:41, :, 3:] *= -1
     return raw
 
@@ -90,7 +91,7 @@ def test_quaternion_sign_switch(convention: str) -> None:
     _, expected = compute_features(smooth, convention)
     np.testing.assert_allclose(switched, expected, rtol=0, atol=1e-9)
     quat = switched[:, FEAT_FINGERTIP_POSE].reshape(-1, 4, 7)[..., 3:]
-    assert (np.einsum("tfk,fk->tf", quat, FINGERTIP_QUATERNION_REFERENCE) > 0).all()
+    assert (np.einsum("tfk,tfk->tf", quat, fingertip_references(raw.ee_rotvec)) > 0).all()
     quat_vel = switched[:, FEAT_FINGERTIP_VEL].reshape(-1, 4, 7)[..., 3:]
     assert np.abs(quat_vel).max() < 1  # no spike (the switch's raw one is 10 * |2 q|)
 
@@ -195,3 +196,30 @@ def test_release_primitive_windows_match() -> None:
         released = canonical_fingertip_quaternions(f_out[w, :FEATURE_DIM].astype(np.float64))
         for sl in (FEAT_EE_DIR, FEAT_EE_VEL, FEAT_FINGERTIP_VEL):
             np.testing.assert_allclose(new[6, sl], released[sl], rtol=0, atol=1e-12)
+
+
+def test_layout_version_is_stamped_and_checked() -> None:
+    """Every release-layout writer stamps the version; a policy refuses any other (or none)."""
+    from conversions.lerobot_format import FEATURES
+    from lerobot_dexskills.layout import FEATURE_LAYOUT_VERSION, check_feature_layout, versioned_features
+    from lerobot.configs.types import FeatureType, PolicyFeature
+
+    from lerobot_dexskills.policies.dexskills.configuration_dexskills import DexSkillsConfig
+    from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy
+
+    assert FEATURES["observation.haptic_features"]["feature_layout_version"] == FEATURE_LAYOUT_VERSION
+    check_feature_layout(FEATURE_LAYOUT_VERSION, FEATURES, "converted")
+    old = versioned_features(FEATURES) | {"observation.haptic_features": {"dtype": "float32", "shape": (83,)}}
+    with pytest.raises(ValueError, match="no feature layout version .* the policy expects version 3"):
+        check_feature_layout(FEATURE_LAYOUT_VERSION, old, "the dataset D")
+
+    class Meta:
+        fps, episodes, root = 20, None, "OLD"
+        features = {**FEATURES, "observation.haptic_features": FEATURES["observation.haptic_features"] | {"feature_layout_version": 2}}
+
+    with pytest.raises(ValueError, match="the dataset OLD has feature layout version 2, the policy expects version 3"):
+        config = DexSkillsConfig(device="cpu", encoder_dims=(8,), latent_dim=8, label_decoder_dims=(8,))
+        config.input_features = {k: PolicyFeature(FeatureType.STATE, (n,)) for k, n in
+                                 (("observation.state", 27), ("observation.haptic_features", 83))}
+        config.output_features = {"action": PolicyFeature(FeatureType.ACTION, (18,))}
+        DexSkillsPolicy(config, dataset_meta=Meta())

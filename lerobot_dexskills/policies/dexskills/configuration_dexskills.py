@@ -9,7 +9,7 @@ from lerobot.configs.types import NormalizationMode
 from lerobot.optim.optimizers import AdamWConfig
 from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
 
-from lerobot_dexskills.layout import FEATURE_DIM, FPS, STATE_DIM
+from lerobot_dexskills.layout import FEATURE_DIM, FEATURE_LAYOUT_VERSION, FPS, STATE_DIM
 from lerobot_dexskills.skills import parse_skill_sequence
 
 HAPTIC_FEATURES = "observation.haptic_features"
@@ -39,6 +39,11 @@ class DexSkillsConfig(PreTrainedConfig):
     `observation.environment_state` (the object pose, which the paper's skill policies assume known).
     Output: `action`, whatever its width in the dataset. Labels come from each training frame's
     `task` string (a primitive frame's task is its skill's snake_case name).
+
+    Inputs:
+        feature_layout_version: how the policy's state / haptic features are computed
+            (`layout.FEATURE_LAYOUT_VERSION`); a dataset of another version is refused when the
+            policy is built from it or segments it.
 
     Temporal window:
         fps: dataset frame rate; checked against the dataset at construction.
@@ -93,6 +98,7 @@ class DexSkillsConfig(PreTrainedConfig):
     of warm-up), chosen on held-out development recordings only (README, "Segmentation results").
     """
 
+    feature_layout_version: int = FEATURE_LAYOUT_VERSION
     fps: int = FPS
     window_offsets_s: tuple[float, ...] = (-0.2, -0.1, 0.0)
     prediction_offset_s: float = 0.1

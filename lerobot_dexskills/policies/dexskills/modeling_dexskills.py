@@ -31,7 +31,7 @@ from torch import Tensor, nn
 
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot_dexskills.evaluation.smoothing import CausalSmoother
-from lerobot_dexskills.layout import FEATURE_DIM
+from lerobot_dexskills.layout import FEATURE_DIM, check_feature_layout
 from lerobot_dexskills.policies.dexskills.configuration_dexskills import (
     ENV_STATE, HAPTIC_FEATURES, STATE, DexSkillsConfig,
 )
@@ -87,6 +87,8 @@ class DexSkillsPolicy(PreTrainedPolicy):
                 f"the dataset runs at {dataset_meta.fps} fps but the policy's windows are set for {config.fps} fps; "
                 f"set --policy.fps={dataset_meta.fps}"
             )
+        if dataset_meta is not None:
+            check_feature_layout(config.feature_layout_version, dataset_meta.features, f"the dataset {dataset_meta.root}")
         self.config = config
         kept = [d for d in range(FEATURE_DIM) if d not in set(config.excluded_feature_dims)]
         self.register_buffer("feature_dims", torch.tensor(kept, dtype=torch.long), persistent=False)
