@@ -63,6 +63,21 @@ def test_do_nothing_fails(make_task_env, task):
     assert not run(make_task_env(task), lambda o: np.zeros(18), steps=40)
 
 
+def test_skills_done_counts_the_goal_and_start_pose_is_kept(make_task_env):
+    env = make_task_env("reach")
+    controller = CONTROLLERS["reach"]()
+    obs, _ = env.reset(seed=3)
+    start = obs["environment_state"][:7].copy()
+    assert obs["skills_done"][0] == 0 and env.task_description == "reach"
+    for _ in range(60):
+        obs, _, terminated, _, info = env.step(controller.act(obs["agent_pos"], obs["environment_state"]))
+        np.testing.assert_array_equal(obs["environment_state"][7:], start)
+        assert obs["skills_done"][0] == float(info["is_success"])
+        if terminated:
+            break
+    assert obs["skills_done"][0] == 1
+
+
 def test_reset_is_seeded(lift_env):
     a, _ = lift_env.reset(seed=7)
     b, _ = lift_env.reset(seed=7)
@@ -76,11 +91,14 @@ def test_eval_contract_and_release_layout():
     envs = make_env(cfg, n_envs=1)
     assert list(envs) == ["reach", "grasp"]
     vec = envs["reach"][0]
-    assert vec.call("_max_episode_steps")[0] == 5 and vec.call("task_description")[0] == "Reach the sponge"
+    assert vec.call("_max_episode_steps")[0] == 5 and vec.call("task_description")[0] == "reach"  # a plan
     obs, info = vec.reset(seed=0)
     batch = preprocess_observation(obs)
     assert batch["observation.state"].shape == (1, 27)
     assert batch["observation.haptic_features"].shape == (1, 83)
+    assert batch["observation.environment_state"].shape == (1, 14) and batch["observation.skills_done"].shape == (1, 1)
+    # The env config declares every key the policy receives, under the name it receives it.
+    assert {cfg.features_map[k] for k in cfg.features if k != "action"} == set(batch)
     assert cfg.features["action"].shape == (18,) and cfg.features_map["haptic_features"] == "observation.haptic_features"
     for group in envs.values():
         group[0].close()

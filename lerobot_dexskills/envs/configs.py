@@ -20,6 +20,11 @@ from lerobot_dexskills.envs.tasks import TASKS
 from lerobot_dexskills.layout import FEATURE_DIM, FPS, STATE_DIM
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS
 from lerobot_dexskills.robots.ur5_allegro.processor import OBS_HAPTIC
+
+# LeRobot's `preprocess_observation` maps `agent_pos` and `environment_state` to these keys and
+# passes every other array through as `observation.<key>`: hence `haptic_features` and
+# `skills_done` reach a policy as `observation.haptic_features` / `observation.skills_done`.
+OBS_SKILLS_DONE = "observation.skills_done"
 ENTRY_POINT = "lerobot_dexskills.envs.dexskills_sim_env:DexSkillsSimEnv"
 
 
@@ -52,6 +57,7 @@ class DexSkillsSimEnvConfig(EnvConfig):
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(STATE_DIM,)),
             "haptic_features": PolicyFeature(type=FeatureType.STATE, shape=(FEATURE_DIM,)),
             "environment_state": PolicyFeature(type=FeatureType.ENV, shape=(ENV_STATE_DIM,)),
+            "skills_done": PolicyFeature(type=FeatureType.STATE, shape=(1,)),
         }
     )
     features_map: dict[str, str] = field(
@@ -60,6 +66,7 @@ class DexSkillsSimEnvConfig(EnvConfig):
             "agent_pos": OBS_STATE,
             "haptic_features": OBS_HAPTIC,
             "environment_state": OBS_ENV_STATE,
+            "skills_done": OBS_SKILLS_DONE,
         }
     )
 

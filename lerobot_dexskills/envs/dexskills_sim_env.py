@@ -7,8 +7,12 @@ recordings from the robot share one action path (safety, IK) and one observation
   `observation.haptic_features`, built by `lerobot_dexskills.features` from the robot's
   observation through `ur5_allegro.raw_frame`, as recordings from the robot are (LeRobot's
   `preprocess_observation` maps them to those keys);
-- `environment_state` (7): the task object's position and (x, y, z, w) quaternion (the
-  release's quaternion order), the object location the paper's skill policies assume known.
+- `environment_state` (14): the task object's position and (x, y, z, w) quaternion (the
+  release's quaternion order), the object location the paper's skill policies assume known,
+  then the same pose at the episode's start: what success is measured against (lift height,
+  transport distance, displacement, rotation), so a policy sees how far the goal is;
+- `skills_done` (1): how many of the task's skills have their goal met, in order (0 or 1
+  for a primitive task): the oracle transition signal, not a robot observation.
 
 The action is the robot's 18-d `[ΔEE, ΔFingertip]` in `ACTION_KEYS` order. Every
 `reset()` and `step()` reports `info["is_success"]`, and the episode terminates on success.
@@ -29,7 +33,7 @@ from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS, UR5Allegro, UR5All
 from lerobot_dexskills.sim.robot_description import EE_LINK, PALM_LINK
 from lerobot_dexskills.sim.scene import BOTTLE, N_SPHERES, OBJECTS
 
-ENV_STATE_DIM = 7
+ENV_STATE_DIM = 14  # object pose now (7), object pose at the episode's start (7)
 
 
 class DexSkillsSimEnv(gym.Env):
@@ -68,7 +72,8 @@ class DexSkillsSimEnv(gym.Env):
                               for o in OBJECTS}  # fmt: skip
         box = lambda n: gym.spaces.Box(-np.inf, np.inf, (n,), np.float32)  # noqa: E731
         self.observation_space = gym.spaces.Dict(
-            {"agent_pos": box(STATE_DIM), "haptic_features": box(FEATURE_DIM), "environment_state": box(ENV_STATE_DIM)}
+            {"agent_pos": box(STATE_DIM), "haptic_features": box(FEATURE_DIM), "environment_state": box(ENV_STATE_DIM),
+             "skills_done": box(1)}
         )
         limit = np.array([config.max_ee_step_m] * 3 + [config.max_ee_step_rad] * 3
                          + [config.max_fingertip_step_m] * 12, dtype=np.float32)  # fmt: skip
@@ -157,15 +162,26 @@ class DexSkillsSimEnv(gym.Env):
         d.eq_active[eq] = 1
 
     # --- gymnasium API --------------------------------------------------------------------
+    def object_pose(self) -> np.ndarray:
+        """The task object's position and (x, y, z, w) quaternion (7,)."""
+        body = self.sim.data.body(self._task.object_name)
+        return np.concatenate([body.xpos, body.xquat[[1, 2, 3, 0]]])
+
     def _observe(self) -> dict[str, np.ndarray]:
+        """Robot observation in the release's layout and the object pose (with the start pose
+        of the episode, the current one while the task is still setting up)."""
         state, features = self._features.step(raw_frame(self.robot.get_observation()))
         self._last_state = state
-        body = self.sim.data.body(self._task.object_name)
+        pose = self.object_pose()
         return {
             "agent_pos": state.astype(np.float32),
             "haptic_features": features.astype(np.float32),
-            "environment_state": np.concatenate([body.xpos, body.xquat[[1, 2, 3, 0]]]).astype(np.float32),
+            "environment_state": np.concatenate([pose, getattr(self, "_start_pose", pose)]).astype(np.float32),
         }
+
+    def _with_progress(self, obs: dict[str, np.ndarray], success: bool) -> dict[str, np.ndarray]:
+        """`obs` with `skills_done`: a primitive task's one skill is done once it succeeds."""
+        return obs | {"skills_done": np.array([float(success)], dtype=np.float32)}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -174,17 +190,21 @@ class DexSkillsSimEnv(gym.Env):
         mujoco.mj_forward(self.sim.model, self.sim.data)
         self.robot.sync_targets()
         self._features.reset()
+        self._start_pose = self.object_pose()
         obs = self._observe()
-        return obs, {"is_success": self._task.is_success(self), "task": self.task}
+        success = self._task.is_success(self)
+        return self._with_progress(obs, success), {"is_success": success, "task": self.task}
 
     def step(self, action: np.ndarray):
         action = np.asarray(action, dtype=np.float64).reshape(-1)
         if action.shape != (len(ACTION_KEYS),):
             raise ValueError(f"dexskills_sim action must have {len(ACTION_KEYS)} values, got shape {action.shape}")
-        self.robot.send_action(dict(zip(ACTION_KEYS, action.tolist(), strict=True)))
+        sent = self.robot.send_action(dict(zip(ACTION_KEYS, action.tolist(), strict=True)))
         obs = self._observe()
         success = self._task.is_success(self)
-        return obs, float(success), success, False, {"is_success": success, "task": self.task}
+        info = {"is_success": success, "task": self.task,
+                "sent_action": np.array([sent[k] for k in ACTION_KEYS], dtype=np.float32)}  # after the robot's safety
+        return self._with_progress(obs, success), float(success), success, False, info
 
     def render(self) -> np.ndarray:
         """An RGB frame (H, W, 3) from the scene camera; needs a GL backend (MUJOCO_GL=egl)."""

@@ -178,7 +178,7 @@ class PourController(ScriptedController):
         self.tilt = 0.0
 
     def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
-        axis = Rotation.from_quat(pose[3:]).as_matrix()[:, 2]
+        axis = Rotation.from_quat(pose[3:7]).as_matrix()[:, 2]
         mouth = pose[:3] + axis * BOTTLE.size[2] / 2
         goal = np.array([*POUR_TARGET, POUR_MOUTH_HEIGHT])
         # The bottle is rigid in the hand: a flange step moves the mouth by the same step.

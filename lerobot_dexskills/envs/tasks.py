@@ -37,9 +37,9 @@ class Task(abc.ABC):
 
     @property
     def description(self) -> str:
-        """The `task_description` LeRobot passes to language-conditioned policies."""
-        s = skill(self.name)
-        return f"{s.paper_name} the {self.object_name}"
+        """The `task_description` LeRobot passes to policies: the skill's snake_case name, the
+        one-skill plan the dexskills policy's plan mode reads from it."""
+        return skill(self.name).name
 
     def reset(self, env: DexSkillsSimEnv, rng: np.random.Generator) -> None:
         """Place objects (task object randomised) and the hand in the starting condition."""
