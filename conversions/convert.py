@@ -98,6 +98,7 @@ def convert(raw_dir: Path, output: Path, *, repo_prefix: str = "local/dexskills"
                                 "labelled_frames": int((r.labels >= 0).sum()), "segments": len(segments_of(r.labels))} for r in recordings},
         )
         hf_datasets.disable_progress_bars()  # one bar per episode save otherwise
+        tmp.mkdir()
         datasets = {
             PRIMITIVES: write_dataset(tmp / PRIMITIVES, f"{repo_prefix}_{PRIMITIVES}", [_primitive_frames(e) for e in episodes]),
             LONG_HORIZON: write_dataset(tmp / LONG_HORIZON, f"{repo_prefix}_{LONG_HORIZON}", [_recording_frames(r) for r in recordings]),

@@ -16,8 +16,9 @@ The one mechanism behind every command that writes a folder (`convert`, `record`
   start it is `renameat2(RENAME_NOREPLACE)` (a folder that appeared meanwhile is an
   error), and `overwrite` replaces only the very folder (device and inode) checked at the
   start, moved aside and deleted only once the new output is in place;
-- temporaries are named `.NAME.dexskills-tmp-PID-RAND` / `.NAME.dexskills-old-PID-RAND`
-  and removed on every exit path, SIGTERM and SIGHUP included; those a killed run left
+- the output is written at `.NAME.dexskills-tmp-PID-RAND/NAME` (a folder of its own, so
+  tools that create their root, like `LeRobotDataset.create`, can); temporaries are named
+  `.NAME.dexskills-tmp-PID-RAND` / `.NAME.dexskills-old-PID-RAND` and removed on every exit path, SIGTERM and SIGHUP included; those a killed run left
   are swept by the next run on the same output (its own names only, under the lock,
   older than `STALE_AFTER_S`);
 - folders get the umask's mode (as `mkdir` would), not `mkdtemp`'s 0700.
@@ -213,7 +214,9 @@ def _writer(out: Path, output: Path | str) -> Iterator[None]:
 @contextlib.contextmanager
 def atomic_output(output: Path | str, inputs: Sequence[Path | str] = (), *, overwrite: bool = False,
                   tool: str = "dexskills") -> Iterator[Path]:
-    """Yield an empty staging folder; on success publish it at `output` (see module docstring).
+    """Yield the path to write the output at (not yet existing: create it, e.g. with
+    `LeRobotDataset.create(root=...)`), inside a private staging folder; on success publish
+    it at `output` (see module docstring).
 
     Everything is checked before the caller reads its inputs, so a bad output costs nothing.
     """
@@ -221,13 +224,15 @@ def atomic_output(output: Path | str, inputs: Sequence[Path | str] = (), *, over
     with _writer(out, output):
         checked = _identity(out)
         stage = _new_dir(out, _TMP)
+        root = stage / out.name
         try:
-            yield stage
-            (stage / MARKER).write_text(json.dumps({"tool": tool, "written": time.strftime("%Y-%m-%dT%H:%M:%S%z")}) + "\n")
-            _publish(stage, out, checked)
-        except BaseException:
+            yield root
+            if not root.is_dir():
+                raise RuntimeError(f"{output}: the command wrote nothing; no output was created")
+            (root / MARKER).write_text(json.dumps({"tool": tool, "written": time.strftime("%Y-%m-%dT%H:%M:%S%z")}) + "\n")
+            _publish(root, out, checked)
+        finally:
             shutil.rmtree(stage, ignore_errors=True)
-            raise
 
 
 @contextlib.contextmanager

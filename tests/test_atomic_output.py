@@ -150,7 +150,8 @@ def test_two_concurrent_converts(tmp_path):
 
 def test_a_held_lock_refuses_a_second_writer(tmp_path, capsys):
     raw, out = make_release(tmp_path / "raw"), tmp_path / "out"
-    with atomic_output(out, [raw]):
+    with atomic_output(out, [raw]) as root:
+        root.mkdir()
         assert main(["convert", "--raw-dir", str(raw), "--output", str(out)]) == 2
         assert "another dexskills command is writing" in _one_line_error(capsys)
     assert (out / MARKER).is_file() and _temporaries(tmp_path) == []
