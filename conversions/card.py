@@ -34,19 +34,23 @@ def skill_table() -> str:
     return "\n".join(rows)
 
 
-def card_kwargs(title: str, body: str) -> dict:
-    """Arguments for LeRobot's `create_lerobot_dataset_card` (also passed to `push_to_hub`)."""
-    description = f"""## {title}
-
-Converted with [lerobot-dexskills]({SOURCE}) from the DexSkills release (Mao, Giudici et al.,
+RELEASE_PROVENANCE = f"""Converted with [lerobot-dexskills]({SOURCE}) from the DexSkills release (Mao, Giudici et al.,
 *DexSkills: Skill Segmentation Using Haptic Data for Learning Autonomous Long-Horizon Robotic
 Manipulation Tasks*). Teleoperated demonstrations of a UR5 arm with an Allegro hand and four
-magnetic fingertip tactile sensors; haptic data only (proprioception + touch).
+magnetic fingertip tactile sensors; haptic data only (proprioception + touch)."""
+
+
+def card_kwargs(title: str, body: str, *, provenance: str = RELEASE_PROVENANCE, layout: str = _LAYOUT) -> dict:
+    """Arguments for LeRobot's `create_lerobot_dataset_card` (also passed to `push_to_hub`):
+    the release's provenance and layout unless a recorder gives its own."""
+    description = f"""## {title}
+
+{provenance}
 
 {body}
 
 ### Layout
-{_LAYOUT}
+{layout}
 
 ### Skills
 {skill_table()}

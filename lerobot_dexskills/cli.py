@@ -55,6 +55,27 @@ def _episode_keys(text: str | None) -> list[str] | None:
     return keys
 
 
+def _record(args: argparse.Namespace) -> int:
+    from lerobot_dexskills.recording import RecordingInterrupted, parse_seed_range, record, resolve_tasks, write_summary
+
+    tasks = resolve_tasks(args.tasks)
+    held_out = parse_seed_range(args.held_out_seeds) if args.held_out_seeds else None
+    try:
+        result = record(tasks, args.episodes, args.seed, Path(args.output), overwrite=args.overwrite, held_out=held_out)
+    except RecordingInterrupted as exc:
+        if args.summary and exc.result is not None:
+            write_summary(args.summary, exc.result)
+        print(f"dexskills record: {exc}", file=sys.stderr)
+        return 130
+    if args.summary:
+        write_summary(args.summary, result)
+    for task, c in result.counts.items():
+        print(f"  {task:<18} {c['successes']:3d} / {c['attempts']} attempts succeeded")
+    print(f"recorded {sum(c['successes'] for c in result.counts.values())} demonstrations, {result.frames} frames "
+          f"in {result.seconds:.1f} s -> {result.output}")
+    return 0
+
+
 def _segment(args: argparse.Namespace) -> int:
     from lerobot_dexskills.atomic_output import check_overlap
     from lerobot_dexskills.segmentation import dataset_fps, segment_dataset, write_segmentation
@@ -78,6 +99,15 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _annotate(args: argparse.Namespace) -> int:
+    from lerobot_dexskills.annotation import annotate_dataset
+
+    result = annotate_dataset(args.policy, args.dataset, args.output, overwrite=args.overwrite)
+    print(f"annotated {result.episodes} episode(s), {result.frames} frames -> {result.output} "
+          f"(predicted segments in meta/episodes as {result.subtask_prefix or ''}subtask_*)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dexskills", description="DexSkills for LeRobot: datasets, training helpers, segmentation.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -91,6 +121,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--push-to-hub", metavar="ORG/NAME", help="also push as ORG/NAME_primitives and ORG/NAME_long_horizon (repo ids local/dexskills_* otherwise)")
     p.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it exists (only once the new conversion is complete)")
     p.set_defaults(func=_convert)
+
+    p = sub.add_parser("record", help="record scripted demonstrations in the simulator as one LeRobot dataset",
+                       description="Run each task's scripted expert on dexskills_sim, attempt k from reset(seed=S+k); "
+                       "successful attempts become episodes of OUTPUT (one LeRobot v3.0 dataset), failed ones are only "
+                       "counted. Interrupted, OUTPUT holds the demonstrations completed so far (nothing if none).")
+    p.add_argument("--tasks", required=True, help="comma list of dexskills_sim task names, or skills / long_horizon / all")
+    p.add_argument("--episodes", type=int, required=True, help="attempts per task (N)")
+    p.add_argument("--seed", type=int, required=True, help="seed of attempt 0 (S); attempt k uses S+k")
+    p.add_argument("--output", required=True, help="the dataset root to write")
+    p.add_argument("--summary", help='also write {"tasks": {name: {"attempts", "successes"}}} to this JSON file')
+    p.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it exists (once the new one is complete)")
+    p.add_argument("--held-out-seeds", metavar="A:B", help="seeds A <= s < B reserved for evaluation: refused if S..S+N-1 meets them")
+    p.set_defaults(func=_record)
 
     p = sub.add_parser("push", help="push a converted dataset to the Hugging Face Hub")
     p.add_argument("--root", required=True, help="a converted dataset folder, e.g. OUT/primitives")
@@ -123,6 +166,16 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--episodes", help="comma-separated episode keys (LH_5,LH_7); default: all")
         p.add_argument("--output", required=True, help="output folder (its other files are kept; never inside the dataset or policy)")
         p.set_defaults(func=func)
+    p = sub.add_parser("annotate", help="copy a LeRobot dataset with per-frame predicted skills and segments",
+                       description="Write a copy of any LeRobot dataset with the policy's input features, adding per-frame "
+                       "skill.predicted_index and skill.confidence, the predicted segments as SARM-style subtask columns "
+                       "(predicted_subtask_* where the dataset has ground-truth ones) and a timeline per episode; atomically, "
+                       "never touching the input.")
+    p.add_argument("--policy", required=True, help="a saved dexskills policy, e.g. OUT/checkpoints/last/pretrained_model")
+    p.add_argument("--dataset", required=True, help="a local LeRobot dataset folder")
+    p.add_argument("--output", required=True, help="the annotated copy's folder (must not exist, or --overwrite)")
+    p.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it is a previous output")
+    p.set_defaults(func=_annotate)
     return parser
 
 

@@ -29,12 +29,16 @@ def _explain(exc: BaseException) -> str:
 
 
 def push_dataset(root: Path, repo_id: str, *, private: bool | None = None) -> str:
-    """Upload the dataset at `root` as `repo_id` (card regenerated from its conversion report)."""
+    """Upload the dataset at `root` as `repo_id` (card regenerated from its conversion or
+    recording report)."""
     from conversions.convert import dataset_card_kwargs
+    from lerobot_dexskills.recording import REPORT_FILE, recording_card_kwargs
 
+    root = Path(root)
+    card = recording_card_kwargs(root) if (root / REPORT_FILE).is_file() else dataset_card_kwargs(root)
     dataset = LeRobotDataset(repo_id, root=root, video_backend="pyav")
     try:
-        dataset.push_to_hub(private=private, tags=["dexskills"], **dataset_card_kwargs(Path(root)))
+        dataset.push_to_hub(private=private, tags=["dexskills"], **card)
     except _HUB_ERRORS as exc:
         raise HubError(f"could not push {root} to the Hub as {repo_id}: {_explain(exc)}; the local dataset is intact") from None
     return f"https://huggingface.co/datasets/{repo_id}"
