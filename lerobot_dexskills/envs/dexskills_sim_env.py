@@ -21,16 +21,18 @@ The action is the robot's 18-d `[ΔEE, ΔFingertip]` in `ACTION_KEYS` order. Eve
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 
 import gymnasium as gym
 import mujoco
 import numpy as np
 
+from lerobot_dexskills.envs.scripted import ScriptedController
 from lerobot_dexskills.envs.tasks import make_task
 from lerobot_dexskills.features import HapticFeatureExtractor
 from lerobot_dexskills.layout import FEATURE_DIM, STATE_DIM
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS, UR5Allegro, UR5AllegroConfig, raw_frame
-from lerobot_dexskills.sim.robot_description import EE_LINK, PALM_LINK
+from lerobot_dexskills.sim.robot_description import EE_LINK
 from lerobot_dexskills.sim.scene import BOTTLE, N_SPHERES, OBJECTS
 
 ENV_STATE_DIM = 14  # object pose now (7), object pose at the episode's start (7)
@@ -93,14 +95,16 @@ class DexSkillsSimEnv(gym.Env):
         """The robot's latest contact flags (4,), as the policy sees them."""
         return self._last_state[20:24] > 0.5
 
+    def fingertips_on(self, name: str) -> int:
+        """How many fingertip pads are in contact with object `name` (simulator contacts)."""
+        geoms, d = self._object_geoms[name], self.sim.data
+        tips = set(self.sim._tip_geom.tolist())
+        return len({g1 if g1 in tips else g2 for g1, g2 in zip(d.contact.geom1, d.contact.geom2, strict=True)
+                    if (g1 in tips and g2 in geoms) or (g2 in tips and g1 in geoms)})  # fmt: skip
+
     def touching(self, name: str) -> bool:
         """Whether a fingertip contact flag is on and some fingertip touches object `name`."""
-        geoms = self._object_geoms[name]
-        d = self.sim.data
-        tips = set(self.sim._tip_geom.tolist())
-        touch = any((g1 in tips and g2 in geoms) or (g2 in tips and g1 in geoms)
-                    for g1, g2 in zip(d.contact.geom1, d.contact.geom2, strict=True))  # fmt: skip
-        return bool(touch and self.contacts().any())
+        return bool(self.fingertips_on(name) and self.contacts().any())
 
     def place_object(self, name: str, xy: tuple[float, float], yaw: float) -> None:
         """Put object `name` at rest on the table at `xy`, rotated by `yaw` about z."""
@@ -126,40 +130,24 @@ class DexSkillsSimEnv(gym.Env):
                               -BOTTLE.size[2] / 2 + 0.015 + 0.02 * layer])  # fmt: skip
             self._set_free(f"sphere_{i}", base + rot @ local)
 
-    def spheres_out(self) -> int:
-        """How many spheres are outside the bottle's shell."""
-        base, rot = self.object_pos(BOTTLE.name), self.object_rot(BOTTLE.name)
-        half = np.array(BOTTLE.size) / 2
-        local = [rot.T @ (self.sim.data.body(f"sphere_{i}").xpos - base) for i in range(N_SPHERES)]
-        return int(sum(np.any(np.abs(p) > half) for p in local))
-
     def move_hand(self, flange_pos: np.ndarray, flange_rot: np.ndarray, hand: np.ndarray) -> None:
-        """Teleport the robot to the IK solution of a flange pose with hand joints `hand`."""
-        k = self.robot.kinematics
-        q = self.sim.read().q
-        q[6:] = hand
-        tips = k.state(q).tips_in_palm
-        for _ in range(10):  # from afar the IK needs more iterations than one control step
-            q = k.solve(q, flange_pos, flange_rot, tips)
-        self.sim.set_robot(q)
+        """Put the robot (never an object) at the IK solution of a flange pose with hand
+        joints `hand`, the same solution whatever pose the robot was in."""
+        self.sim.set_robot(self.robot.kinematics.solve_from_afar(hand, flange_pos, flange_rot))
+        self.robot.sync_targets()
 
-    def hold_bottle(self, pos: np.ndarray) -> None:
-        """Place the bottle upright at `pos`, filled, and weld it to the palm where it is."""
-        m, d = self.sim.model, self.sim.data
-        self._set_free(BOTTLE.name, pos)
-        self._refill_bottle()
-        mujoco.mj_kinematics(m, d)
-        eq = m.equality("bottle_in_hand").id
-        palm, bottle = d.body(PALM_LINK), d.body(BOTTLE.name)
-        # Weld data: anchor on body2 (3; the compiled default is not zero), then body2's
-        # pose relative to body1 (pos 3, quat 4).
-        rel_rot = palm.xmat.reshape(3, 3).T @ bottle.xmat.reshape(3, 3)
-        quat = np.zeros(4)
-        mujoco.mju_mat2Quat(quat, rel_rot.ravel())
-        m.eq_data[eq, 0:3] = 0.0
-        m.eq_data[eq, 3:6] = palm.xmat.reshape(3, 3).T @ (bottle.xpos - palm.xpos)
-        m.eq_data[eq, 6:10] = quat
-        d.eq_active[eq] = 1
+    def run_expert(self, controller: ScriptedController, done: Callable[[], bool], max_steps: int) -> int:
+        """Act with `controller` through the robot (as an episode would) until `done()` or
+        `max_steps`: how a task reaches a starting state that needs a skill done first, e.g. a
+        grasp, never by teleporting an object into the hand. Returns the steps taken."""
+        self._features.reset()
+        for step in range(max_steps):
+            if done():
+                return step
+            obs = self._observe()
+            action = controller.act(obs["agent_pos"], obs["environment_state"])
+            self.robot.send_action(dict(zip(ACTION_KEYS, action.tolist(), strict=True)))
+        return max_steps
 
     # --- gymnasium API --------------------------------------------------------------------
     def object_pose(self) -> np.ndarray:
@@ -185,10 +173,10 @@ class DexSkillsSimEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        self.sim.reset(self.sim.read().q)
-        self._task.reset(self, self.np_random)
-        mujoco.mj_forward(self.sim.model, self.sim.data)
+        self.sim.reset()  # the home pose: reset(seed) depends on nothing that ran before
         self.robot.sync_targets()
+        self._task.reset(self, self.np_random)  # may run an expert (targets then stay as it left them)
+        mujoco.mj_forward(self.sim.model, self.sim.data)
         self._features.reset()
         self._start_pose = self.object_pose()
         obs = self._observe()

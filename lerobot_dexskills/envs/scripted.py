@@ -37,23 +37,31 @@ GRASP_POINT = np.array([0.072, 0.0, 0.030])
 # The bottle (7 cm wide) sits further out: its side clears the preshape's finger links.
 BOTTLE_GRASP_POINT = np.array([0.085, 0.0, 0.030])
 PREGRASP_LIFT = 0.05  # the pre-grasp flange pose is this far above the grasp pose (m)
+SIDE_APPROACH = np.array([-0.06, 0.0, 0.0])  # side pre-grasp: the hand this far back from the grasp (m)
 # Hand joint preshape (16,), optimised on the URDF's collision boxes: fingers hooked
 # (fingertips 7.2 cm below the palm, 9.7 cm out along it), thumb tip level with them at
 # -3.3 cm, its joints kept 0.2 rad inside their limits so it can still close: a 13.1 cm
 # opening between tip centres, about 1.5 cm clearance each side of a 7.5 cm object.
 PRESHAPE = np.array([-0.057, 0.294, 0.602, 0.487, 0.0, 0.294, 0.602, 0.487, 0.057, 0.294, 0.602, 0.487,
                      1.396, 0.963, 0.544, 1.519])  # fmt: skip
+# Wipe hand: straight fingers pointing down, thumb folded under the palm out of the way.
+WIPE_HAND = np.zeros(16)
+WIPE_HAND[12] = 1.39
+WIPE_REACH = 0.133 + 0.012  # straight fingers: palm to the bottom of the fingertip spheres (m)
 CLOSE_STEP = 0.005  # fingertip travel per step towards the object until it touches (m)
 SQUEEZE_STEP = 0.003  # fingertip travel per step into the object once all four touch (m)
 SQUEEZE_STEPS = 4  # squeezing steps: sets the grip force the position-controlled hand holds
 LIFT_STEP = 0.01  # flange rise per step while lifting (m)
+LIFT_HEIGHT = 0.15  # the expert lifts this far above the grasp, then holds (m)
 WIPE_STEP = 0.005  # flange travel per step along +x while wiping (m)
-WIPE_PRESS = 0.002  # flange descent per step while pressing (m)
+WIPE_PRESS = 0.002  # flange descent per step while pressing: the robot's force limit stops it
 WIPE_CONTACTS = 3  # fingertips (of the 3 fingers; the thumb is folded away) that must touch
-WIPE_PRESS_STEPS = 6  # pressing steps once they touch: sets the force pressing the sponge down
+WIPE_PRESS_STEPS = 6  # pressing steps once they touch, before wiping
+WIPE_TRAVEL = 0.12  # flange travel along +x of one wipe (m)
 TILT_STEP = 0.08  # bottle tilt per step while pouring (rad)
-POUR_TILT = 2.1  # total tilt (rad): past horizontal so the spheres roll out of the mouth
-POUR_MOUTH_HEIGHT = 0.32  # height of the bottle mouth over the target while pouring (m)
+POUR_TILT = 2.6  # total tilt (rad): 150 deg, mouth down, so the spheres roll past the shoulder
+CARRY_MOUTH_HEIGHT = 0.30  # mouth height over the bowl, upright: the bottom clears the bowl (m)
+POUR_MOUTH_HEIGHT = 0.12  # mouth height at full tilt, lowered in proportion to the tilt (m)
 
 
 def grasp_flange_pos(
@@ -66,7 +74,7 @@ def grasp_flange_pos(
 
 
 def pregrasp_flange_pos(object_pos: np.ndarray) -> np.ndarray:
-    """The pre-grasp pose `reach` ends at: the grasp pose, `PREGRASP_LIFT` higher."""
+    """The palm-down pre-grasp pose `reach` ends at: the grasp pose, `PREGRASP_LIFT` higher."""
     return grasp_flange_pos(object_pos) + np.array([0.0, 0.0, PREGRASP_LIFT])
 
 
@@ -115,22 +123,29 @@ class ReachController(ScriptedController):
 
     def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
         if self.phase == "reach":
-            self._move(action, ee_pos, pregrasp_flange_pos(pose[:3]), 0.01, then="descend")
+            self._move(action, ee_pos, pregrasp_flange_pos(pose[:3]), 0.01, then="hold")
 
 
-class GraspController(ReachController):
-    """`grasp` / `lift_with_grasp`: reach, descend around the object, close each fingertip
-    until it touches, squeeze a fixed depth, lift holding that grip (targets fixed)."""
+class GraspController(ScriptedController):
+    """`grasp` / `lift_with_grasp` (palm down, from above) and the bottle's side grasp
+    (`SideGraspController`): reach the pre-grasp pose, approach the grasp pose, close each
+    fingertip until it touches, squeeze a fixed depth, lift `LIFT_HEIGHT` with that grip
+    (finger targets fixed), then hold."""
+
+    first_phase = "reach"
+    rot, point, approach = PALM_DOWN, GRASP_POINT, np.array([0.0, 0.0, PREGRASP_LIFT])
 
     def reset(self) -> None:
         super().reset()
         self.squeeze = 0
+        self.lift_top = 0.0
 
     def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
+        grasp = grasp_flange_pos(pose[:3], self.rot, self.point)
         if self.phase == "reach":
-            super()._act(action, ee_pos, contact, pose)
-        elif self.phase == "descend":
-            self._move(action, ee_pos, grasp_flange_pos(pose[:3]), 0.006, then="close")
+            self._move(action, ee_pos, grasp + self.approach, 0.01, then="approach")
+        elif self.phase == "approach":
+            self._move(action, ee_pos, grasp, 0.006, then="close")
         elif self.phase == "close":
             # Fingers (palm +z side) close towards -z, the thumb (index 3) towards +z.
             squeezing = contact.all()
@@ -140,36 +155,49 @@ class GraspController(ReachController):
                     action[6 + 3 * i + 2] = step if i == 3 else -step
             self.squeeze += int(squeezing)
             if self.squeeze >= SQUEEZE_STEPS:
-                self.phase = "lift"
-        else:
-            action[2] = LIFT_STEP
+                self.phase, self.lift_top = "lift", ee_pos[2] + LIFT_HEIGHT
+        elif self.phase == "lift":
+            action[2] = min(LIFT_STEP, max(self.lift_top - ee_pos[2], 0.0))
+            if ee_pos[2] >= self.lift_top - 0.005:
+                self.phase = "hold"
+
+
+class SideGraspController(GraspController):
+    """The bottle standing on the table: the same grasp from the side, approached along +x."""
+
+    rot, point, approach = SIDE_GRASP, BOTTLE_GRASP_POINT, SIDE_APPROACH
 
 
 class WipeController(ScriptedController):
-    """`wipe_forth`: from fingertips resting on the sponge, press down until most
-    fingertips touch and `WIPE_PRESS_STEPS` more, so friction carries the sponge with the
-    hand, then push it forth (+x) along the table, pressing again if contacts are lost."""
+    """`wipe_forth`: from fingertips resting on the sponge, press down until most fingertips
+    touch and `WIPE_PRESS_STEPS` more (the robot's push-force limit stops the descent at
+    its set force), then push the sponge forth (+x) along the table by `WIPE_TRAVEL`, still
+    pressing, so it wipes the table under the hand; then hold."""
 
     first_phase = "press"
 
     def reset(self) -> None:
         super().reset()
         self.pressed = 0
+        self.wipe_end = 0.0
 
     def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
-        touching = contact.sum() >= WIPE_CONTACTS
-        self.pressed += int(touching)
-        if self.pressed > WIPE_PRESS_STEPS:
-            self.phase = "wipe"
+        if self.phase == "hold":
+            return
+        action[2] = -WIPE_PRESS
+        self.pressed += int(contact.sum() >= WIPE_CONTACTS)
+        if self.phase == "press" and self.pressed > WIPE_PRESS_STEPS:
+            self.phase, self.wipe_end = "wipe", ee_pos[0] + WIPE_TRAVEL
         if self.phase == "wipe":
             action[0] = WIPE_STEP
-        if not touching or self.phase == "press":
-            action[2] = -WIPE_PRESS
+            if ee_pos[0] >= self.wipe_end:
+                self.phase = "hold"
 
 
 class PourController(ScriptedController):
-    """`pour`: from the bottle held upright, carry its mouth over the target, then tilt it
-    about +y (mouth towards +x) past horizontal, keeping the mouth over the target."""
+    """`pour`: from the bottle held upright (lifted by `SideGraspController`), carry its
+    mouth over the bowl, then tilt it about +y (mouth towards +x) past horizontal, keeping
+    the mouth over the bowl; then hold it there."""
 
     first_phase = "carry"
 
@@ -180,14 +208,17 @@ class PourController(ScriptedController):
     def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
         axis = Rotation.from_quat(pose[3:7]).as_matrix()[:, 2]
         mouth = pose[:3] + axis * BOTTLE.size[2] / 2
-        goal = np.array([*POUR_TARGET, POUR_MOUTH_HEIGHT])
-        # The bottle is rigid in the hand: a flange step moves the mouth by the same step.
+        height = CARRY_MOUTH_HEIGHT + (POUR_MOUTH_HEIGHT - CARRY_MOUTH_HEIGHT) * self.tilt / POUR_TILT
+        goal = np.array([*POUR_TARGET, height])
+        # The bottle is held firmly: a flange step moves the mouth by about the same step.
         action[:3] = self._toward(mouth, goal)
         if self.phase == "carry" and np.linalg.norm(goal - mouth) < 0.02:
             self.phase = "tilt"
-        if self.phase == "tilt" and self.tilt < POUR_TILT:
-            action[4] = TILT_STEP
-            self.tilt += TILT_STEP
+        if self.phase == "tilt":
+            action[4] = min(TILT_STEP, POUR_TILT - self.tilt)
+            self.tilt += action[4]
+            if self.tilt >= POUR_TILT:
+                self.phase = "hold"
 
 
 CONTROLLERS: dict[str, type[ScriptedController]] = {

@@ -63,6 +63,16 @@ class IKParams:
     tol: float = 1e-4  # stop when every residual is below this (m / weighted rad)
 
 
+# IK seeds for poses far from the current one: the elbow-up arm facing ahead or to the
+# right, with each of the UR5's wrist branches (wrist 1 in 4 quarter turns, wrist 2 at
+# +-90 deg).
+ARM_SEEDS: tuple[tuple[float, ...], ...] = tuple(
+    (pan, -np.pi / 2, np.pi / 2, w1, w2, 0.0)
+    for pan in (0.0, -1.0) for w1 in (-np.pi / 2, 0.0, np.pi / 2, -np.pi) for w2 in (-np.pi / 2, np.pi / 2)
+)  # fmt: skip
+CLEARANCE_LINKS = ("forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link")
+
+
 class Ur5AllegroKinematics:
     """Pinocchio model of the robot, joint vector ordered `ARM_JOINTS + HAND_JOINTS`."""
 
@@ -140,6 +150,26 @@ class Ur5AllegroKinematics:
             q[N_ARM:] += _dls(tip_jac, tip_err, p.damping).ravel()  # each finger on its own
             q = np.clip(q, self.lower, self.upper)
         return q
+
+
+    def solve_from_afar(self, hand_q: np.ndarray, ee_pos: np.ndarray, ee_rot: np.ndarray) -> np.ndarray:
+        """Joint angles (22,) with the flange at (`ee_pos`, `ee_rot`) and the hand at `hand_q`
+        (16,), whatever the current pose: the local IK runs from every `ARM_SEEDS` branch and
+        the solution reaching the pose whose wrist and forearm stand highest wins (the local
+        IK alone may pick a branch that puts the wrist through the table). Deterministic."""
+        best, best_score = None, -np.inf
+        for seed in ARM_SEEDS:
+            q = np.concatenate([seed, hand_q])
+            tips = self.state(q).tips_in_palm
+            for _ in range(10):
+                q = self.solve(q, ee_pos, ee_rot, tips)
+            k = self.state(q)
+            reached = np.linalg.norm(k.ee_pos - ee_pos) < 1e-3 and np.linalg.norm(pin.log3(k.ee_rot @ ee_rot.T)) < 1e-2
+            lowest = min(self.data.oMf[self.model.getFrameId(n)].translation[2] for n in CLEARANCE_LINKS)
+            score = lowest if reached else lowest - 10.0
+            if score > best_score:
+                best, best_score = q, score
+        return best
 
 
 def _dls(jac: np.ndarray, err: np.ndarray, damping: float) -> np.ndarray:

@@ -10,7 +10,7 @@ Changes made to the shipped URDFs, and why:
   `.stl` meshes are used as visuals instead.
 - The hand's `palm_link` is bolted onto the UR5 `tool0` flange by a fixed joint; its
   wrist end lies `PALM_OFFSET` below the palm frame (the palm collision box spans
-  z in [-0.095, 0]), plus a 1 cm adapter plate.
+  z in [-0.095, 0]), plus a 1 cm adapter plate (`ADAPTER_THICKNESS`).
 """
 
 from __future__ import annotations
@@ -33,7 +33,8 @@ HAND_JOINTS: tuple[str, ...] = tuple(f"joint_{i}.0" for i in range(16))
 FINGERTIP_LINKS: tuple[str, ...] = ("link_3.0_tip", "link_7.0_tip", "link_11.0_tip", "link_15.0_tip")
 EE_LINK = "tool0"  # the end-effector frame of observations and actions (UR5 flange)
 PALM_LINK = "palm_link"  # the frame fingertip increments are expressed in
-PALM_OFFSET = 0.095 + 0.01  # tool0 -> palm_link distance along the flange z axis (m)
+ADAPTER_THICKNESS = 0.01  # the plate between flange and palm (m; a geom in `sim.scene`)
+PALM_OFFSET = 0.095 + ADAPTER_THICKNESS  # tool0 -> palm_link distance along the flange z axis (m)
 FINGERTIP_RADIUS = 0.012  # radius of the Allegro fingertip collision sphere (m)
 
 

@@ -4,14 +4,20 @@ Built with `mujoco.MjSpec` from the shared URDF (`robot_description`) so that Mu
 Pinocchio see the same robot. Modelling choices, made for speed (the full scene must
 step at well over 20x real time on one core) and for robust contacts:
 
-- The arm is visual only (its collision meshes are kept as visuals, never collide);
-  the hand collides through the primitive boxes and spheres of its URDF. The hand does
-  not collide with itself.
+- The arm collides through capsules MuJoCo fits to its collision meshes (the meshes
+  stay as visuals); the hand collides through the primitive boxes and spheres of its
+  URDF, and a 1 cm adapter plate fills the gap between flange and palm. Robot geoms
+  touch the world (table, floor, bowl, objects), never each other: the hand does not
+  collide with itself or the arm. The shoulder link turns in place on its base and
+  reaches nothing, so it has no capsule.
 - Every robot body is gravity compensated, and every joint is driven by a position
   actuator whose target the IK writes: the robot behaves like the position-controlled
   UR5 and Allegro.
 - The objects are rigid bodies with soft contacts (no flex bodies). The bottle is a
-  thin-walled box shell open at the top, holding a few small spheres to pour.
+  thin-walled box shell open at the top, holding a few small spheres to pour into a
+  walled bowl; a floor under the table catches whatever falls.
+- Nothing is welded: grasps hold by friction alone. Elliptic cones, `impratio` and the
+  noslip solver remove the creep soft contacts otherwise show under a held load.
 - MuJoCo's sleeping is on: bodies at rest cost nothing until touched.
 """
 
@@ -24,12 +30,14 @@ import mujoco
 import numpy as np
 
 from lerobot_dexskills.sim.robot_description import (
+    ADAPTER_THICKNESS,
     ARM_JOINTS,
     EE_LINK,
     FINGERTIP_LINKS,
     FINGERTIP_RADIUS,
     HAND_JOINTS,
     PALM_LINK,
+    PALM_OFFSET,
     ur5_allegro_urdf,
 )
 
@@ -53,16 +61,28 @@ class ObjectSpec:
     solimp: tuple[float, float, float, float, float] = (0.9, 0.95, 0.001, 0.5, 2.0)
 
 
-# Sponge: a soft contact (long time constant, wide impedance ramp) stands in for foam.
+# Sponge: a soft contact (long time constant, wide impedance ramp) stands in for foam
+# under the fingers; against the table the table's stiff contact rules (`SURFACE_*`).
 SPONGE = ObjectSpec("sponge", (0.16, 0.085, 0.045), 0.020, (0.95, 0.85, 0.2, 1), (0.05, 1.0), (0.3, 0.9, 0.01, 0.5, 2.0))
 PACKAGE = ObjectSpec("package", (0.14, 0.075, 0.04), 0.015, (0.7, 0.5, 0.3, 1))
 BOTTLE = ObjectSpec("bottle", (0.07, 0.07, 0.22), 0.220, (0.3, 0.6, 0.9, 0.6))
 OBJECTS: tuple[ObjectSpec, ...] = (SPONGE, PACKAGE, BOTTLE)
 BOTTLE_WALL = 0.005  # m
 N_SPHERES = 6  # spheres poured from the bottle (capped: each adds contacts)
-SPHERE_RADIUS = 0.009  # m
+SPHERE_RADIUS = 0.008  # m
 SPHERE_MASS = 0.002  # kg, included in the bottle's 220 g
 POUR_TARGET = (0.55, -0.25)  # x, y of the bowl the bottle is poured over (m)
+BOWL_RADIUS, BOWL_HEIGHT = 0.08, 0.045  # inner radius and wall height of the bowl (m)
+FLOOR_Z = -0.72  # the floor under the table (m)
+# Arm links that get a collision capsule (the shoulder turns in place and reaches nothing).
+ARM_COLLISION_LINKS = ("upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link")
+
+# Fingertip and hand pads: grippy, slightly soft contacts (a 2 mm impedance ramp) that
+# spread the grip over several contact points.
+PAD_FRICTION = (1.2, 0.02, 0.001)
+PAD_SOLREF = (0.01, 1.0)
+PAD_SOLIMP = (0.95, 0.99, 0.002, 0.5, 2.0)
+NOSLIP_ITERATIONS = 3  # noslip solver passes: no creep of held objects under load
 
 # Actuator gains: stiff arm (UR5 position control), compliant fingers (Allegro PD).
 ARM_KP, ARM_DAMPRATIO, ARM_ARMATURE = 10000.0, 1.0, 0.1
@@ -85,6 +105,21 @@ def _set_bits(geom: mujoco.MjsGeom, bits: tuple[int, int]) -> None:
     geom.contype, geom.conaffinity = bits
 
 
+# The table, floor and bowl: their contact parameters rule every contact they make
+# (geom priority), stiff so nothing sinks into them, and less grippy than the fingertip
+# pads so that fingers pressing on an object drag it along the table.
+SURFACE_FRICTION = (0.5, 0.01, 0.001)
+SURFACE_SOLREF = (0.01, 1.0)
+SURFACE_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
+
+
+def _surface(geom: mujoco.MjsGeom) -> None:
+    """Make `geom` a static support surface (see `SURFACE_*`)."""
+    _set_bits(geom, _WORLD_BITS)
+    geom.priority = 1
+    geom.friction, geom.solref, geom.solimp = list(SURFACE_FRICTION), list(SURFACE_SOLREF), list(SURFACE_SOLIMP)
+
+
 def _box_body(parent: mujoco.MjsBody, spec: ObjectSpec, pos: tuple[float, float, float]) -> mujoco.MjsBody:
     body = parent.add_body(name=spec.name, pos=pos)
     body.add_freejoint(name=f"{spec.name}_free")
@@ -97,31 +132,37 @@ def _box_body(parent: mujoco.MjsBody, spec: ObjectSpec, pos: tuple[float, float,
 
 
 def _bottle_body(parent: mujoco.MjsBody, pos: tuple[float, float, float]) -> None:
-    """A box shell (bottom, four walls, a shoulder ring leaving a 3.4 cm mouth) plus spheres."""
+    """A box shell (bottom, four walls, a 45 deg funnel shoulder around a 4.4 cm mouth) plus
+    spheres. The funnel matters: off a flat shoulder, spheres stay stuck in its corners
+    however far the bottle tips."""
     sx, sy, sz = (s / 2 for s in BOTTLE.size)
     w = BOTTLE_WALL / 2
-    mouth = 0.017  # half width of the opening
+    mouth = 0.022  # half width of the opening: two spheres side by side pass it
+    drop = sx - mouth  # height of the funnel (45 deg: as tall as it is wide)
     # The walls stand on the bottom plate, so only the bottom touches the table (4 contacts
     # rather than 20 while the bottle stands).
-    wz, wh = w, sz - w  # wall centre height and half height
+    wz, wh = w - drop / 2, sz - w - drop / 2  # wall centre height and half height
+    identity = (1.0, 0.0, 0.0, 0.0)
     plates = [
-        ((0, 0, -sz + w), (sx, sy, w)),  # bottom
-        ((sx - w, 0, wz), (w, sy, wh)),
-        ((-sx + w, 0, wz), (w, sy, wh)),
-        ((0, sy - w, wz), (sx - 2 * w, w, wh)),
-        ((0, -sy + w, wz), (sx - 2 * w, w, wh)),
+        ((0, 0, -sz + w), (sx, sy, w), identity),  # bottom
+        ((sx - w, 0, wz), (w, sy, wh), identity),
+        ((-sx + w, 0, wz), (w, sy, wh), identity),
+        ((0, sy - w, wz), (sx - 2 * w, w, wh), identity),
+        ((0, -sy + w, wz), (sx - 2 * w, w, wh), identity),
     ]
-    ring = (sx - mouth) / 2  # the four shoulder plates around the mouth
+    slope = drop * np.sqrt(2) / 2 + w  # half length of a funnel plate along its slope
+    c, s = np.cos(np.pi / 8), np.sin(np.pi / 8)  # half-angle terms of the 45 deg tilt
+    centre = (sx + mouth) / 2
     for sign in (1, -1):
-        plates.append(((sign * (mouth + ring), 0, sz - w), (ring, sy, w)))
-        plates.append(((0, sign * (mouth + ring), sz - w), (mouth, ring, w)))
+        plates.append(((sign * centre, 0, sz - drop / 2), (slope, sy, w), (c, 0, sign * s, 0)))
+        plates.append(((0, sign * centre, sz - drop / 2), (sx, slope, w), (c, -sign * s, 0, 0)))
     shell_mass = BOTTLE.mass - N_SPHERES * SPHERE_MASS
     body = parent.add_body(name=BOTTLE.name, pos=pos)
     body.add_freejoint(name=f"{BOTTLE.name}_free")
-    for i, (p, half) in enumerate(plates):
+    for i, (p, half, quat) in enumerate(plates):
         geom = body.add_geom(
-            name=f"{BOTTLE.name}_{i}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=p, size=half, rgba=BOTTLE.rgba,
-            mass=shell_mass / len(plates), friction=[1.0, 0.01, 0.001],
+            name=f"{BOTTLE.name}_{i}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=p, size=half, quat=quat, rgba=BOTTLE.rgba,
+            mass=shell_mass / len(plates), friction=[0.3, 0.005, 0.0001],  # smooth: the spheres roll out
         )  # fmt: skip
         _set_bits(geom, _WORLD_BITS)
     for i in range(N_SPHERES):
@@ -141,7 +182,7 @@ def _bottle_body(parent: mujoco.MjsBody, pos: tuple[float, float, float]) -> Non
 
 
 def _configure_robot(spec: mujoco.MjSpec) -> None:
-    """Collision bits, gravity compensation, joint dynamics and position actuators."""
+    """Collision geometry and bits, gravity compensation, joint dynamics, position actuators."""
     hand_bodies = {PALM_LINK} | {b.name for b in spec.bodies if b.name.startswith("link_")}
     for body in spec.bodies:
         if body.name == "world":
@@ -152,10 +193,25 @@ def _configure_robot(spec: mujoco.MjSpec) -> None:
             if is_hand_primitive:
                 _set_bits(geom, _HAND_BITS)
                 geom.condim = 4  # torsional friction keeps grasped objects from spinning
-                geom.friction = [1.2, 0.02, 0.001]
+                geom.friction = list(PAD_FRICTION)
+                geom.solref, geom.solimp = list(PAD_SOLREF), list(PAD_SOLIMP)
                 geom.group = 3  # collision primitives: hidden in renders, meshes show the hand
             else:
                 _set_bits(geom, (0, 0))
+    # Capsules fitted to each link's collision mesh (its bounding box: conservative).
+    spec.compiler.fitaabb = True
+    for name in ARM_COLLISION_LINKS:
+        body = spec.body(name)
+        mesh = next(g for g in body.geoms if g.type == mujoco.mjtGeom.mjGEOM_MESH)
+        capsule = body.add_geom(name=f"{name}_collision", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                                meshname=mesh.meshname, group=3)  # fmt: skip
+        _set_bits(capsule, _HAND_BITS)
+    # The adapter plate bolting the palm onto the flange (visible and colliding).
+    plate = spec.body(PALM_LINK).add_geom(
+        name="adapter_plate", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.045, ADAPTER_THICKNESS / 2, 0],
+        pos=[0, 0, -PALM_OFFSET + ADAPTER_THICKNESS / 2], rgba=(0.6, 0.6, 0.62, 1), mass=0.05,
+    )  # fmt: skip
+    _set_bits(plate, _HAND_BITS)
     # URDF friction/damping (e.g. Allegro friction=10) are far off; set sane values.
     for name in ARM_JOINTS:
         joint = spec.joint(name)
@@ -188,6 +244,7 @@ def _add_world(spec: mujoco.MjSpec) -> None:
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.impratio = 10.0
+    spec.option.noslip_iterations = NOSLIP_ITERATIONS
     # Objects at rest (parked ones, the bottle's spheres) sleep: no contact solving for them
     # until something awake touches them.
     spec.option.enableflags |= mujoco.mjtEnableBit.mjENBL_SLEEP
@@ -196,18 +253,35 @@ def _add_world(spec: mujoco.MjSpec) -> None:
     world.add_camera(name="front", pos=(1.25, 0.0, 0.6), xyaxes=(0, 1, 0, -0.42, 0, 0.91))
     table = world.add_geom(
         name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=(0.6, 0.6, 0.02), pos=(0.45, 0, TABLE_TOP - 0.02),
-        rgba=(0.55, 0.45, 0.35, 1), friction=[0.8, 0.01, 0.001],
+        rgba=(0.55, 0.45, 0.35, 1),
     )  # fmt: skip
-    _set_bits(table, _WORLD_BITS)
-    world.add_site(name="pour_target", pos=(*POUR_TARGET, TABLE_TOP + 0.001), size=(0.06, 0.001, 0),
-                   type=mujoco.mjtGeom.mjGEOM_CYLINDER, rgba=(0.2, 0.8, 0.2, 0.5))  # fmt: skip
+    _surface(table)
+    _surface(world.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=(2, 2, 0.1), pos=(0, 0, FLOOR_Z),
+                            rgba=(0.3, 0.3, 0.32, 1)))  # fmt: skip
+    _add_bowl(world)
     _box_body(world, SPONGE, (0.45, 0.25, TABLE_TOP + SPONGE.size[2] / 2))
     _box_body(world, PACKAGE, (0.3, 0.3, TABLE_TOP + PACKAGE.size[2] / 2))
     _bottle_body(world, (0.25, -0.3, TABLE_TOP + BOTTLE.size[2] / 2))
-    # Pour starts from an established grasp: this weld (off unless a task turns it on)
-    # holds the bottle in the hand where the fingertip friction alone would not.
-    spec.add_equality(name="bottle_in_hand", type=mujoco.mjtEq.mjEQ_WELD, objtype=mujoco.mjtObj.mjOBJ_BODY,
-                      name1=PALM_LINK, name2=BOTTLE.name, active=False)  # fmt: skip
+
+
+def _add_bowl(world: mujoco.MjsBody, walls: int = 12, wall: float = 0.006) -> None:
+    """The pour target: a static bowl on the table at `POUR_TARGET`, a floor disc inside a
+    ring of `walls` box walls whose inner faces lie `BOWL_RADIUS` from its axis."""
+    x, y = POUR_TARGET
+    rgba = (0.85, 0.85, 0.8, 1)
+    half_width = (BOWL_RADIUS + wall) * np.tan(np.pi / walls) + 1e-3  # neighbouring walls overlap at the corners
+    bowl = world.add_body(name="bowl", pos=(x, y, TABLE_TOP))
+    _surface(bowl.add_geom(name="bowl_floor", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+                           size=(BOWL_RADIUS + wall, 0.002, 0), pos=(0, 0, 0.002), rgba=rgba))  # fmt: skip
+    for k in range(walls):
+        angle = 2 * np.pi * k / walls
+        r = BOWL_RADIUS + wall / 2
+        geom = bowl.add_geom(
+            name=f"bowl_wall_{k}", type=mujoco.mjtGeom.mjGEOM_BOX, size=(wall / 2, half_width, BOWL_HEIGHT / 2),
+            pos=(r * np.cos(angle), r * np.sin(angle), BOWL_HEIGHT / 2),
+            quat=(np.cos(angle / 2), 0, 0, np.sin(angle / 2)), rgba=rgba,
+        )  # fmt: skip
+        _surface(geom)
 
 
 @functools.cache

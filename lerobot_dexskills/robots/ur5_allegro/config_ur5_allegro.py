@@ -41,6 +41,12 @@ class UR5AllegroConfig(RobotConfig):
     # Above this fingertip force (N, filtered norm) the part of that fingertip's increment
     # pushing further into the contact is removed.
     max_fingertip_force_n: float = 6.0
+    # Arm compliance: above this net fingertip force (N, the vector sum over the four
+    # fingertips, i.e. what the arm pushes through the hand), the flange stops moving into
+    # the contact and backs off `push_compliance_m_per_n` per newton of excess. 8 N spread
+    # over three fingertips is about 2.7 N each, tactile norm 0.55: the release's wipes.
+    max_push_force_n: float = 8.0
+    push_compliance_m_per_n: float = 0.0005
     # Force (N) mapped to tactile norm 1; the release's scale is [0.0293, 1].
     tactile_saturation_n: float = 5.0
     # Cutoff (Hz) of the first-order low-pass filter on the tactile force norm.
@@ -57,7 +63,8 @@ class UR5AllegroConfig(RobotConfig):
         if self.fps <= 0:
             raise ValueError(f"ur5_allegro fps must be positive, got {self.fps}")
         positive = ("max_ee_step_m", "max_ee_step_rad", "max_fingertip_step_m", "max_fingertip_force_n",
-                    "tactile_saturation_n", "tactile_cutoff_hz", "contact_threshold_n")  # fmt: skip
+                    "max_push_force_n", "push_compliance_m_per_n", "tactile_saturation_n", "tactile_cutoff_hz",
+                    "contact_threshold_n")  # fmt: skip
         for name in positive:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):

@@ -18,6 +18,9 @@ from lerobot_dexskills.sim.robot_description import ARM_JOINTS, FINGERTIP_LINKS,
 from lerobot_dexskills.sim.scene import ARM_HOME, build_model
 
 
+HOME_Q = np.array([*ARM_HOME, *np.zeros(len(HAND_JOINTS))])  # arm at home, hand open
+
+
 class MujocoBackend:
     """Simulated UR5 + Allegro + tactile fingertips."""
 
@@ -46,12 +49,14 @@ class MujocoBackend:
         self.substeps = round(1.0 / (self.fps * m.opt.timestep))
         if self.substeps < 1:
             raise ValueError(f"control rate {self.fps} Hz is faster than the physics step {m.opt.timestep} s")
-        self.reset(np.array([*ARM_HOME, *np.zeros(len(HAND_JOINTS))]))
+        self.reset()
 
-    def reset(self, q: np.ndarray) -> None:
-        """Put the robot at joint angles `q` (22,) at rest, objects at the scene's defaults."""
+    def reset(self, q: np.ndarray | None = None) -> None:
+        """Clear every simulator state (contacts, warm starts, sleep included) and put the
+        robot at joint angles `q` (22,; default: the home pose) at rest, objects at the
+        scene's defaults: what follows depends on nothing that ran before."""
         mujoco.mj_resetData(self.model, self.data)
-        self.set_robot(q)
+        self.set_robot(HOME_Q if q is None else q)
 
     def set_robot(self, q: np.ndarray) -> None:
         """Place the robot at `q` (22,) at rest, holding that pose."""
@@ -73,8 +78,13 @@ class MujocoBackend:
         return -(world @ rot)[:, 0]
 
     def command(self, q_target: np.ndarray) -> None:
-        self.data.ctrl[self._act] = q_target
-        mujoco.mj_step(self.model, self.data, nstep=self.substeps)
+        """Ramp the joint targets linearly to `q_target` over the control period, as the UR5's
+        servo interpolation does: a step change of target would jerk the arm (tens of m/s^2
+        for a 1 cm step) and shake held objects loose."""
+        start = self.data.ctrl[self._act].copy()
+        for i in range(1, self.substeps + 1):
+            self.data.ctrl[self._act] = start + (q_target - start) * (i / self.substeps)
+            mujoco.mj_step(self.model, self.data)
 
     def disconnect(self) -> None:
         self.model = self.data = None

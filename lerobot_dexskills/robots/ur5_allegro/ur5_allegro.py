@@ -11,8 +11,13 @@ Increments accumulate on a target pose that always stays reachable (the target i
 to what the IK achieved), and the IK turns it into joint targets each control step.
 Safety, enforced here and logged whenever it changes an action: non-finite actions are
 refused (the robot holds its target), increments are capped, the flange stays inside the
-workspace box, joints inside their limits, and a fingertip above the force limit does not
-push further into its contact. `send_action` returns the increments actually applied.
+workspace box, joints inside their limits, a fingertip above the force limit does not
+push further into its contact, and the arm is compliant to what it pushes through the
+fingertips: above `max_push_force_n` of net fingertip force the flange increment loses
+its part into the contact and backs off in proportion to the excess (an admittance
+law), so the arm's motion never crushes what the fingers touch. A grasp's squeeze is
+internal (the fingertip forces cancel) and a held object's weight stays below the limit,
+so neither trips it. `send_action` returns the increments actually applied.
 """
 
 from __future__ import annotations
@@ -158,26 +163,41 @@ class UR5Allegro(Robot):
             if norm > cap:
                 logger.warning("%s: %s increment %.4f capped to %.4f", self, what, norm, cap)
                 part *= cap / norm  # views into `delta`
-        over = np.flatnonzero(self.tactile.filtered_n > c.max_fingertip_force_n)
-        if over.size == 0:
-            return delta
         reading = self.backend.read()
         frames = self.kinematics.state(reading.q)
-        for i in over:
-            f, force = FINGERS[i], reading.fingertip_force[i]
-            magnitude = np.linalg.norm(force)
+        # Forces on the fingertips in the base frame; they point out of what they touch,
+        # so moving against one pushes further in.
+        tip_rot = Rotation.from_quat(frames.fingertip_quat).as_matrix()
+        world_forces = np.einsum("kij,kj->ki", tip_rot, reading.fingertip_force)
+        self._limit_push(delta[0:3], world_forces.sum(axis=0))
+        for i in np.flatnonzero(self.tactile.filtered_n > c.max_fingertip_force_n):
+            magnitude = np.linalg.norm(world_forces[i])
             if magnitude == 0:
                 continue
-            # The force on the fingertip points out of the object; moving against it pushes in.
-            tip_rot = Rotation.from_quat(frames.fingertip_quat[i]).as_matrix()
-            normal = frames.palm_rot.T @ tip_rot @ (force / magnitude)
+            normal = frames.palm_rot.T @ (world_forces[i] / magnitude)
             step = delta[6 + 3 * i : 9 + 3 * i]
             into = min(float(step @ normal), 0.0)
             if into < 0:
-                logger.warning("%s: %s above the %.1f N force limit, not pushing further in", self, f,
+                logger.warning("%s: %s above the %.1f N force limit, not pushing further in", self, FINGERS[i],
                                c.max_fingertip_force_n)  # fmt: skip
                 step -= into * normal
         return delta
+
+    def _limit_push(self, ee_step: np.ndarray, net_force: np.ndarray) -> None:
+        """The arm's force limit, in place on the flange translation `ee_step` (3,): above
+        `max_push_force_n` of net fingertip force, drop the part of the step along the
+        force's opposite and add a back-off of `push_compliance_m_per_n` per newton of
+        excess along it (capped at one step), so the contact force settles at the limit."""
+        c = self.config
+        magnitude = float(np.linalg.norm(net_force))
+        if magnitude <= c.max_push_force_n:
+            return
+        normal = net_force / magnitude
+        into = min(float(ee_step @ normal), 0.0)
+        back_off = min(c.push_compliance_m_per_n * (magnitude - c.max_push_force_n), c.max_ee_step_m)
+        ee_step += (back_off - into) * normal
+        logger.debug("%s: %.1f N pushed through the fingertips (limit %.1f N): flange backs off %.1f mm", self,
+                     magnitude, c.max_push_force_n, 1e3 * back_off)  # fmt: skip
 
     def _apply(self, delta: np.ndarray) -> np.ndarray:
         """Integrate the increments on the held target, clip to the workspace, solve the IK."""
