@@ -9,7 +9,7 @@ from lerobot.processor import ProcessorStepRegistry, RobotProcessorPipeline
 from lerobot.utils.constants import ACTION, OBS_STR
 from lerobot.utils.feature_utils import build_dataset_frame, combine_feature_dicts, hw_to_dataset_features
 
-from lerobot_dexskills.features import FINGERTIP_QUATERNION_REFERENCE
+from lerobot_dexskills.features import canonical_ee_rotvec, fingertip_references
 from lerobot_dexskills.layout import FEAT_EE_DIR, FEAT_EE_VEL, FEAT_FINGERTIP_POSE, FEATURE_NAMES, STATE_NAMES
 from lerobot_dexskills.robots.ur5_allegro import (
     ACTION_KEYS,
@@ -55,7 +55,8 @@ def test_step_gives_release_layout_from_real_observations(robot):
     np.testing.assert_allclose(state[:4], [raw[f"finger0_joint{j}.pos"] for j in range(4)])
     # Fingertip quaternions go through in the release's (x, y, z, w) order, with the canonical sign.
     quat = np.array([raw[f"finger0.tip.{c}"] for c in ("qx", "qy", "qz", "qw")])
-    sign = 1.0 if quat @ FINGERTIP_QUATERNION_REFERENCE[0] >= 0 else -1.0
+    reference = fingertip_references(canonical_ee_rotvec(np.array([raw[f"ee.rotvec.{a}"] for a in "xyz"])))[0]
+    sign = 1.0 if quat @ reference >= 0 else -1.0
     np.testing.assert_allclose(feat[FEAT_FINGERTIP_POSE][3:7], sign * quat)
     # Rising 1 cm per step: the release's sign-reversed, lag-6 velocity and its direction.
     assert feat[FEAT_EE_VEL][2] == pytest.approx(-10 * 0.06, abs=0.01) and feat[FEAT_EE_DIR][2] == -1
@@ -83,6 +84,12 @@ def test_dataset_features_and_frames_in_release_layout(robot, tmp_path):
     item = loaded[9]
     assert item["observation.state"].shape == (27,) and item[OBS_HAPTIC].shape == (83,)
     assert loaded.meta.features[OBS_HAPTIC]["names"] == FEATURE_NAMES
+
+
+def test_cameras_default_to_none_and_lerobot_reads_them(robot):
+    """LeRobot's `record()` sizes its image writers from `robot.cameras`."""
+    assert robot.config.cameras == {} and robot.cameras == {}
+    assert all(v is float for v in robot.observation_features.values())
 
 
 def test_split_needs_the_step(robot):

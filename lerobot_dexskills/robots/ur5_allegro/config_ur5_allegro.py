@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
+from lerobot.cameras import CameraConfig
 from lerobot.robots.config import RobotConfig
 
 BACKENDS = ("auto", "sim", "hardware")
@@ -53,6 +54,9 @@ class UR5AllegroConfig(RobotConfig):
     tactile_cutoff_hz: float = 5.0
     # Filtered force (N) at and above which a fingertip reports contact.
     contact_threshold_n: float = 0.2
+    # LeRobot camera configs by name (`--robot.cameras='{front: {type: opencv, ...}}'`); their
+    # frames join the observation. None by default: the haptic layout needs no images.
+    cameras: dict[str, CameraConfig] = field(default_factory=dict)
 
     def __post_init__(self):
         super().__post_init__()

@@ -26,6 +26,7 @@ import logging
 from functools import cached_property
 
 import numpy as np
+from lerobot.cameras.utils import make_cameras_from_configs
 from lerobot.robots.robot import Robot
 from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
 from scipy.spatial.transform import Rotation
@@ -83,10 +84,12 @@ class UR5Allegro(Robot):
                                      config.contact_threshold_n)  # fmt: skip
         self._ws_min, self._ws_max = np.array(config.workspace_min), np.array(config.workspace_max)
         self._q_target: np.ndarray | None = None
+        self.cameras = make_cameras_from_configs(config.cameras)  # LeRobot's record() reads `robot.cameras`
 
     @cached_property
     def observation_features(self) -> dict[str, type]:
-        return dict.fromkeys(OBSERVATION_KEYS, float)
+        cameras = {name: (c.height, c.width, 3) for name, c in self.config.cameras.items()}
+        return dict.fromkeys(OBSERVATION_KEYS, float) | cameras
 
     @cached_property
     def action_features(self) -> dict[str, type]:
@@ -112,6 +115,8 @@ class UR5Allegro(Robot):
         if self.config.backend == "auto" and self.backend.name == "sim":
             logger.info("%s: no hardware configured (ur5_host unset), using the MuJoCo simulator", self)
         self.backend.connect()
+        for cam in self.cameras.values():
+            cam.connect()
         self.sync_targets()
         logger.info("%s connected (backend: %s)", self, self.backend.name)
 
@@ -136,7 +141,8 @@ class UR5Allegro(Robot):
             np.hstack([k.fingertip_pos, k.fingertip_quat]).ravel(), reading.fingertip_force.ravel(),
             tactile_norm, contact,
         ])  # fmt: skip
-        return dict(zip(OBSERVATION_KEYS, values.tolist(), strict=True))
+        frames = {name: cam.async_read() for name, cam in self.cameras.items()}
+        return dict(zip(OBSERVATION_KEYS, values.tolist(), strict=True)) | frames
 
     def send_action(self, action: dict[str, float]) -> dict[str, float]:
         self._require_connected()
@@ -215,5 +221,7 @@ class UR5Allegro(Robot):
     def disconnect(self) -> None:
         self._require_connected()
         self.backend.disconnect()
+        for cam in self.cameras.values():
+            cam.disconnect()
         self._q_target = None
         logger.info("%s disconnected", self)
