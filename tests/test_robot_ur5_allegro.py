@@ -47,7 +47,7 @@ def test_lifecycle_errors(tmp_path):
     r.disconnect()
 
 
-def test_config_validation():
+def test_config_validation(tmp_path):
     with pytest.raises(ValueError, match="backend"):
         UR5AllegroConfig(backend="gazebo")
     with pytest.raises(ValueError, match="ur5_host"):
@@ -56,8 +56,8 @@ def test_config_validation():
         UR5AllegroConfig(max_ee_step_m=float("nan"))
     with pytest.raises(ValueError, match="workspace_min"):
         UR5AllegroConfig(workspace_min=(1.0, 0.0, 0.0), workspace_max=(0.5, 1.0, 1.0))
-    with pytest.raises(NotImplementedError, match="hardware backend"):
-        UR5Allegro(UR5AllegroConfig(ur5_host="192.168.1.10"))
+    hardware = UR5AllegroConfig(ur5_host="192.168.1.10", allegro_can_channel="can0", calibration_dir=tmp_path)
+    assert hardware.resolved_backend == "hardware" and UR5Allegro(hardware).backend.name == "hardware"
 
 
 def test_action_moves_the_flange(robot):

@@ -8,6 +8,8 @@ from dataclasses import dataclass, field
 from lerobot.cameras import CameraConfig
 from lerobot.robots.config import RobotConfig
 
+from lerobot_dexskills.robots.ur5_allegro.hardware.config import HardwareConfig
+
 BACKENDS = ("auto", "sim", "hardware")
 
 
@@ -29,6 +31,8 @@ class UR5AllegroConfig(RobotConfig):
     ur5_host: str | None = None
     # Hardware only: the CAN channel of the Allegro hand (e.g. "can0").
     allegro_can_channel: str | None = None
+    # Hardware only: the drivers' settings (servo rate, hand PD gains, tactile source, ...).
+    hardware: HardwareConfig = field(default_factory=HardwareConfig)
     # Largest end-effector translation per step (m); bigger increments are clipped.
     max_ee_step_m: float = 0.02
     # Largest end-effector rotation per step (rad, rotation-vector norm); clipped above.

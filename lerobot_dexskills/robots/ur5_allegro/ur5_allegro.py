@@ -22,8 +22,11 @@ so neither trips it. `send_action` returns the increments actually applied.
 
 from __future__ import annotations
 
+import json
 import logging
+import sys
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 from lerobot.cameras.utils import make_cameras_from_configs
@@ -56,17 +59,18 @@ OBSERVATION_KEYS = (
 )
 
 
-def make_backend(config: UR5AllegroConfig) -> Ur5AllegroBackend:
+def make_backend(config: UR5AllegroConfig, kinematics: Ur5AllegroKinematics, calibration: dict) -> Ur5AllegroBackend:
     """The backend the config asks for (`auto`: hardware when configured, else sim)."""
     backend = config.resolved_backend
     if backend == "sim":
         from lerobot_dexskills.robots.ur5_allegro.sim_backend import MujocoBackend
 
         return MujocoBackend(config.fps)
-    raise NotImplementedError(
-        "the ur5_allegro hardware backend (UR RTDE + Allegro CAN) is not available in this release; "
-        "use backend='sim' or leave ur5_host unset"
-    )
+    from lerobot_dexskills.robots.ur5_allegro.hardware.backend import make_hardware_backend
+    from lerobot_dexskills.robots.ur5_allegro.hardware.tactile_sources import TactileCalibration
+
+    tactile = TactileCalibration.from_json(calibration["tactile"]) if "tactile" in calibration else TactileCalibration()
+    return make_hardware_backend(config, kinematics.lower[N_ARM:], kinematics.upper[N_ARM:], tactile)
 
 
 class UR5Allegro(Robot):
@@ -78,8 +82,8 @@ class UR5Allegro(Robot):
     def __init__(self, config: UR5AllegroConfig):
         super().__init__(config)
         self.config = config
-        self.backend = make_backend(config)
         self.kinematics = Ur5AllegroKinematics()
+        self.backend = make_backend(config, self.kinematics, self.calibration)
         self.tactile = TactileFilter(config.fps, config.tactile_cutoff_hz, config.tactile_saturation_n,
                                      config.contact_threshold_n)  # fmt: skip
         self._ws_min, self._ws_max = np.array(config.workspace_min), np.array(config.workspace_max)
@@ -101,10 +105,32 @@ class UR5Allegro(Robot):
 
     @property
     def is_calibrated(self) -> bool:
-        return True  # the UR5 and Allegro report calibrated joint angles
+        """The UR5 and Allegro report calibrated joint angles; the real fingertips need
+        zero offsets (the simulator's forces need none)."""
+        return self.backend.name == "sim" or "tactile" in self.calibration
 
     def calibrate(self) -> None:
-        """Nothing to calibrate: both drivers report joint angles in radians."""
+        """Hardware: re-zero the tactile fingertips (nothing may touch them) and save the
+        offsets to `calibration_dir/{id}.json`. Asks for confirmation only on a terminal."""
+        if self.backend.name == "sim":
+            return
+        self._require_connected()
+        if sys.stdin.isatty():
+            input(f"{self}: zeroing the tactile fingertips. Make sure nothing touches them, then press ENTER ")
+        else:
+            logger.warning("%s: zeroing the tactile fingertips now (no terminal to confirm): nothing may touch them",
+                           self)  # fmt: skip
+        self.backend.zero_tactile()
+        self.calibration = {"tactile": self.backend.calibration.to_json()}
+        self._save_calibration()
+        logger.info("%s: tactile calibration saved to %s", self, self.calibration_fpath)
+
+    def _load_calibration(self, fpath: Path | None = None) -> None:
+        """The calibration file holds the tactile calibration (`{"tactile": {...}}`), not motor ranges."""
+        self.calibration = json.loads(Path(fpath or self.calibration_fpath).read_text())
+
+    def _save_calibration(self, fpath: Path | None = None) -> None:
+        Path(fpath or self.calibration_fpath).write_text(json.dumps(self.calibration, indent=2))
 
     def configure(self) -> None:
         """Nothing to configure beyond the config: gains live in the backend."""
@@ -114,9 +140,17 @@ class UR5Allegro(Robot):
             raise DeviceAlreadyConnectedError(f"{self} is already connected")
         if self.config.backend == "auto" and self.backend.name == "sim":
             logger.info("%s: no hardware configured (ur5_host unset), using the MuJoCo simulator", self)
+        elif self.config.backend == "auto":
+            logger.info("%s: ur5_host is set, using the hardware (UR5 at %s)", self, self.config.ur5_host)
         self.backend.connect()
         for cam in self.cameras.values():
             cam.connect()
+        if not self.is_calibrated:
+            if calibrate:
+                self.calibrate()
+            else:
+                logger.warning("%s: no tactile calibration at %s; fingertip forces are not zeroed", self,
+                               self.calibration_fpath)  # fmt: skip
         self.sync_targets()
         logger.info("%s connected (backend: %s)", self, self.backend.name)
 
