@@ -73,23 +73,26 @@ def write_dataset(root: Path, repo_id: str, episodes: list[EpisodeFrames]) -> Le
             })
         dataset.save_episode()
     dataset.finalize()
-    _write_subtask_columns(root, [ep.segments for ep in episodes])
+    write_subtask_columns(root, {i: ep.segments for i, ep in enumerate(episodes)})
     return dataset
 
 
-def _write_subtask_columns(root: Path, segments: list[list[tuple[str, int, int]]]) -> None:
-    """Add the SARM-style subtask columns to every `meta/episodes/chunk-*/file-*.parquet`."""
+def write_subtask_columns(root: Path, segments: dict[int, list[tuple[str, int, int]]], *, prefix: str = "",
+                          fps: float = FPS) -> None:
+    """Add SARM-style subtask columns (`{prefix}sparse_subtask_*` and the legacy unprefixed
+    `{prefix}subtask_*`) to every `meta/episodes/chunk-*/file-*.parquet`, from each
+    episode's (skill name, start frame, end frame exclusive) segments keyed by episode index."""
     for path in sorted((root / "meta" / "episodes").glob("*/*.parquet")):
         df = pd.read_parquet(path)
         columns = {name: [] for name in _SUBTASK_FIELDS}
         for ep_index in df["episode_index"]:
-            segs = segments[int(ep_index)]
+            segs = segments.get(int(ep_index), [])
             columns["subtask_names"].append([s[0] for s in segs])
-            columns["subtask_start_times"].append([s[1] / FPS for s in segs])
-            columns["subtask_end_times"].append([s[2] / FPS for s in segs])
+            columns["subtask_start_times"].append([s[1] / fps for s in segs])
+            columns["subtask_end_times"].append([s[2] / fps for s in segs])
             columns["subtask_start_frames"].append([s[1] for s in segs])
             columns["subtask_end_frames"].append([s[2] for s in segs])
         for name, values in columns.items():
-            df[f"sparse_{name}"] = values
-            df[name] = values
+            df[f"{prefix}sparse_{name}"] = values
+            df[f"{prefix}{name}"] = values
         df.to_parquet(path, engine="pyarrow", compression="snappy", index=False)

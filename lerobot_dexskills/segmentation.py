@@ -30,9 +30,11 @@ _KEY_RE = re.compile(r"^(LH_\d+):")
 @dataclass
 class EpisodePrediction:
     key: str  # LH_K for converted recordings, else episode_<index>
+    episode_index: int  # the dataset's episode_index
     skill_true: np.ndarray  # [T] int64, -1 unlabelled
     probs: np.ndarray  # [T, 20] unsmoothed
     skill_pred: np.ndarray  # [T] int64, the paper's look-ahead smoothing
+    confidence: np.ndarray  # [T] float, the smoothed probability of skill_pred
     label_features: np.ndarray  # [T, F] the label decoder's features before its last layer
 
 
@@ -103,6 +105,7 @@ def read_episodes(root: str | Path, keys: list[str], episodes: list[str] | None 
                                  "expected finite values")
         cols["skill.index"] = frames["skill.index"].to_numpy() if "skill.index" in frames else np.full(len(frames), -1)
         cols["frame_index"] = frames["frame_index"].to_numpy()
+        cols["episode_index"] = frames["episode_index"].to_numpy()
         out[key] = cols
     if episodes is not None and (unknown := sorted(set(episodes) - set(out))):
         raise ValueError(f"{root}: no episode(s) {unknown}; available: {list(out)[:20]}")
@@ -130,8 +133,9 @@ def predict_episode(policy: DexSkillsPolicy, preprocessor: PolicyProcessorPipeli
         probs.append(p.cpu().numpy())
         feats.append(f.cpu().numpy())
     probs_all = np.concatenate(probs)
-    smoothed, _ = smooth_offline(probs_all, policy.config.smoothing_window)
-    return EpisodePrediction(key, cols["skill.index"].astype(np.int64), probs_all, smoothed, np.concatenate(feats))
+    smoothed, confidence = smooth_offline(probs_all, policy.config.smoothing_window)
+    return EpisodePrediction(key, int(cols["episode_index"][0]), cols["skill.index"].astype(np.int64), probs_all, smoothed,
+                             confidence, np.concatenate(feats))
 
 
 def dataset_fps(root: str | Path) -> int:

@@ -149,3 +149,39 @@ def test_episode_list_spaces_output_overlap_and_shared_folder(setup, tmp_path, c
         assert main(["segment", "--policy", str(ckpt), "--dataset", str(lh), "--output", str(inside)]) == 2
         assert "overlaps the input" in capsys.readouterr().err
     assert sorted(p.name for p in lh.rglob("*")) == before
+
+
+def test_annotate_writes_a_loadable_copy_and_keeps_ground_truth(setup, tmp_path, capsys):
+    from lerobot.datasets import LeRobotDataset
+
+    from conversions.lerobot_format import segments_of
+    from lerobot_dexskills.segmentation import segment_dataset
+
+    ckpt, lh = setup
+    before = {p: p.stat().st_mtime_ns for p in lh.rglob("*")}
+    out = tmp_path / "annotated"
+    assert main(["annotate", "--policy", str(ckpt), "--dataset", str(lh), "--output", str(out)]) == 0
+    assert {p: p.stat().st_mtime_ns for p in lh.rglob("*")} == before  # the input is only read
+    ds = LeRobotDataset("local/dexskills_long_horizon", root=out)
+    source = LeRobotDataset("local/dexskills_long_horizon", root=lh)
+    assert ds.meta.total_frames == source.meta.total_frames and ds.meta.features["skill.predicted_index"]["dtype"] == "int64"
+    frames = pd.concat([pd.read_parquet(p) for p in sorted((out / "data").glob("*/*.parquet"))])
+    originals = pd.concat([pd.read_parquet(p) for p in sorted((lh / "data").glob("*/*.parquet"))])
+    assert (frames["skill.index"].to_numpy() == originals["skill.index"].to_numpy()).all()  # ground truth untouched
+    preds = {p.episode_index: p for p in segment_dataset(ckpt, lh)}
+    for ep, rows in frames.groupby("episode_index"):
+        assert (rows["skill.predicted_index"].to_numpy() == preds[ep].skill_pred).all()
+        assert np.allclose(rows["skill.confidence"].to_numpy(), preds[ep].confidence, atol=1e-6)
+    episodes = pd.concat([pd.read_parquet(p) for p in sorted((out / "meta" / "episodes").glob("*/*.parquet"))])
+    assert list(episodes["subtask_names"].iloc[0]) == ["reach", "grasp"]  # the ground truth, kept
+    first = preds[0]
+    assert list(episodes["predicted_subtask_names"].iloc[0]) == [s[0] for s in segments_of(first.skill_pred)]
+    assert sum(e - s for e, s in zip(episodes["predicted_subtask_end_frames"].iloc[0], episodes["predicted_subtask_start_frames"].iloc[0])) == len(first.skill_pred)
+    assert (out / "annotations" / "timeline_LH_1.png").stat().st_size > 5000
+    item = ds[0]
+    assert item["skill.predicted_index"].dtype.is_floating_point is False
+    capsys.readouterr()
+    assert main(["annotate", "--policy", str(ckpt), "--dataset", str(lh), "--output", str(out)]) == 2
+    assert "output exists" in capsys.readouterr().err
+    assert main(["annotate", "--policy", str(ckpt), "--dataset", str(out), "--output", str(tmp_path / "twice")]) == 2
+    assert "already holds skill.predicted_index" in capsys.readouterr().err
