@@ -1,0 +1,54 @@
+"""Recording speed of `dexskills record` (headless, run it with OMP_NUM_THREADS=1 for one core).
+
+Per task: N attempts recorded into a fresh dataset (simulation, feature extraction and LeRobot's
+`add_frame` / `save_episode` / `finalize` included), and the same attempts simulated without
+writing, so the table shows where the time goes. Real time is 20 frames/s.
+
+    OMP_NUM_THREADS=1 python benchmarks/bench_recording.py [--episodes 10] [--tasks skills]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import datasets
+
+from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
+from lerobot_dexskills.layout import FPS
+from lerobot_dexskills.recording import _quiet_robot, record, record_episode, resolve_tasks
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--tasks", default="skills")
+    args = parser.parse_args()
+    datasets.disable_progress_bars()
+    rows = ["| task | demos / attempts | frames | record (s) | frames/s | × real time | sim only frames/s |",
+            "|---|---|---|---|---|---|---|"]
+    total_frames = total_s = 0.0
+    for task in resolve_tasks(args.tasks):
+        with tempfile.TemporaryDirectory() as tmp:
+            result = record([task], args.episodes, 0, Path(tmp) / "out", progress=False)
+        env = DexSkillsSimEnv(task, render_mode=None)
+        start, frames = time.perf_counter(), 0
+        with _quiet_robot():
+            for seed in range(args.episodes):
+                frames += len(record_episode(env, task, seed) or [])
+        sim_s = time.perf_counter() - start
+        env.close()
+        c = result.counts[task]
+        rate = result.frames / result.seconds
+        rows.append(f"| {task} | {c['successes']} / {c['attempts']} | {result.frames} | {result.seconds:.2f} | {rate:.0f} "
+                    f"| {rate / FPS:.1f} | {frames / sim_s:.0f} |")
+        total_frames += result.frames
+        total_s += result.seconds
+    rows.append(f"| all | | {int(total_frames)} | {total_s:.2f} | {total_frames / total_s:.0f} | {total_frames / total_s / FPS:.1f} | |")
+    print("\n".join(rows))
+
+
+if __name__ == "__main__":
+    main()
