@@ -2,11 +2,14 @@
 
     python benchmarks/bench_skill_bank.py --primitives OUT/converted/primitives [--epochs 60]
 
-Every 5th demonstration of each skill (by episode order) is held out. Both models see the same
-observation (`observation.state`, z-scored with training statistics, constant dims guarded as
-the policy's processor does) and predict the z-scored action with MSE: the policy's `SkillBank` (one MLP per skill,
-trained only on that skill's frames) against a single MLP of the same width trained on all
-frames. Prints a table of held-out MSE per skill (in normalised action units).
+Every 5th demonstration of each skill (by episode order) is held out. Both models see the policy's
+skill-bank observation (`config.bank_keys`: for the release, `observation.state` and the kept
+`observation.haptic_features` dims), normalised by the policy's own preprocessor with training
+statistics, and predict the normalised action with MSE: the policy's `SkillBank` (one MLP per
+skill, trained only on that skill's frames) against a single MLP of the same width trained on all
+frames. Frames that are not released samples (`release.sample_index == -1`, rebuilt with a
+repeated action) are left out of training and scoring, as the policy's loss leaves them out.
+Prints a table of held-out MSE per skill (in normalised action units).
 """
 
 from __future__ import annotations
@@ -18,16 +21,20 @@ import numpy as np
 import pandas as pd
 import torch
 
-from lerobot_dexskills.policies.dexskills.configuration_dexskills import DexSkillsConfig
-from lerobot_dexskills.policies.dexskills.modeling_dexskills import SkillBank
-from lerobot_dexskills.policies.dexskills.processor_dexskills import guard_constant_dims
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot_dexskills.policies.dexskills.configuration_dexskills import HAPTIC_FEATURES, STATE, DexSkillsConfig
+from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy, SkillBank
+from lerobot_dexskills.policies.dexskills.processor_dexskills import make_dexskills_pre_post_processors
 from lerobot_dexskills.skills import NUM_SKILLS, SKILLS
 
+KEYS = (STATE, HAPTIC_FEATURES, "action")
 
-def load(root: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+
+def load(root: Path) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
     df = pd.concat([pd.read_parquet(p) for p in sorted((root / "data").glob("*/*.parquet"))], ignore_index=True)
-    return (np.stack(df["observation.state"].to_numpy()), np.stack(df["action"].to_numpy()),
-            df["skill.index"].to_numpy(), df["episode_index"].to_numpy())
+    sample = np.asarray(df["release.sample_index"].tolist()).reshape(len(df), -1)[:, 0]
+    return ({k: np.stack(df[k].to_numpy()).astype(np.float32) for k in KEYS}, df["skill.index"].to_numpy(),
+            df["episode_index"].to_numpy(), sample >= 0)
 
 
 def fit(model: SkillBank, x: torch.Tensor, y: torch.Tensor, skills: torch.Tensor, epochs: int, seed: int) -> SkillBank:
@@ -49,27 +56,30 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
     torch.manual_seed(args.seed)
-    obs, act, skill, episode = load(args.primitives)
-    held_out = np.zeros(len(obs), dtype=bool)
+    data, skill, episode, released = load(args.primitives)
+    held_out = np.zeros(len(skill), dtype=bool)
     for s in range(NUM_SKILLS):
         eps = np.unique(episode[skill == s])
         held_out |= np.isin(episode, eps[4::5])
-    floor = DexSkillsConfig.normalization_std_floor
-    stats = guard_constant_dims({k: {"mean": v.mean(0), "std": v.std(0)} for k, v in (("obs", obs[~held_out]), ("act", act[~held_out]))}, floor)
-    (mean_o, std_o), (mean_a, std_a) = ((stats[k]["mean"], stats[k]["std"]) for k in ("obs", "act"))
-    x = torch.tensor((obs - mean_o) / std_o, dtype=torch.float32)
-    y = torch.tensor((act - mean_a) / std_a, dtype=torch.float32)
+    cfg = DexSkillsConfig(device="cpu")
+    cfg.input_features = {k: PolicyFeature(FeatureType.STATE, data[k].shape[1:]) for k in (STATE, HAPTIC_FEATURES)}
+    cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, data["action"].shape[1:])}
+    fit_rows = ~held_out & released
+    stats = {k: {"mean": v[fit_rows].mean(0), "std": v[fit_rows].std(0)} for k, v in data.items()}
+    pre, _ = make_dexskills_pre_post_processors(cfg, stats)
+    batch = pre({k: torch.from_numpy(v) for k, v in data.items()})
+    x, y = DexSkillsPolicy(cfg)._bank_obs(batch), batch["action"]
     s = torch.tensor(skill)
-    train, test = torch.from_numpy(~held_out), torch.from_numpy(held_out)
-    hidden = DexSkillsConfig.skill_bank_hidden_dims
+    train, test = torch.from_numpy(fit_rows), torch.from_numpy(held_out & released)
+    hidden = cfg.skill_bank_hidden_dims
     bank = fit(SkillBank(NUM_SKILLS, x.shape[1], hidden, y.shape[1]), x[train], y[train], s[train], args.epochs, args.seed)
     mono = fit(SkillBank(1, x.shape[1], hidden, y.shape[1]), x[train], y[train], torch.zeros_like(s[train]), args.epochs, args.seed)
     with torch.no_grad():
         err_bank = ((bank(x[test], s[test]) - y[test]) ** 2).mean(1).numpy()
         err_mono = ((mono(x[test], torch.zeros_like(s[test])) - y[test]) ** 2).mean(1).numpy()
-    st = skill[held_out]
-    print(f"Held-out action MSE (normalised units), {int(held_out.sum())} frames of "
-          f"{len(np.unique(episode[held_out]))} held-out demonstrations, {args.epochs} epochs\n")
+    st = skill[held_out & released]
+    print(f"Held-out action MSE (normalised units), {len(st)} released frames of {len(np.unique(episode[held_out]))} "
+          f"held-out demonstrations, inputs {list(cfg.bank_keys)} ({x.shape[1]} dims), {args.epochs} epochs\n")
     print("| skill | held-out frames | skill bank | monolithic MLP |\n|---|---|---|---|")
     for sk in SKILLS:
         m = st == sk.index

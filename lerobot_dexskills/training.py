@@ -4,8 +4,9 @@ from memory.
 LeRobot's loader assembles every item from the Arrow table row by row (a few hundred windows
 per second on 2 CPU cores), which starves a small haptic model. `InMemoryDataset` holds the
 dataset's columns as tensors and precomputes the delta-timestamp indices, then serves exactly
-the items `LeRobotDataset.__getitem__` would (the test suite checks item equality); everything
-else (sampler, policy, processors, optimiser, checkpoints, logging) is `lerobot-train`'s.
+the items `LeRobotDataset.__getitem__` would (`tests/test_policy_sim.py` compares every key of
+every item, over every episode boundary); everything else (sampler, policy, processors,
+optimiser, checkpoints, logging) is `lerobot-train`'s.
 Only datasets without cameras fit this path; others should use `lerobot-train` directly.
 """
 
@@ -93,8 +94,10 @@ def main(argv: list[str] | None = None) -> None:
         return InMemoryDataset(train), evaluation
 
     lerobot_train.make_train_eval_datasets = in_memory
-    sys.argv = ["dexskills train", *(sys.argv[1:] if argv is None else argv)]
+    saved_argv = sys.argv
+    sys.argv = ["dexskills train", *(sys.argv[1:] if argv is None else argv)]  # LeRobot's parser reads sys.argv
     try:
         lerobot_train.main()
     finally:
         lerobot_train.make_train_eval_datasets = make_datasets
+        sys.argv = saved_argv

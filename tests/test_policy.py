@@ -9,7 +9,7 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 
 from lerobot_dexskills.policies.dexskills.configuration_dexskills import DexSkillsConfig
 from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy
-from lerobot_dexskills.policies.dexskills.processor_dexskills import guard_constant_dims, make_dexskills_pre_post_processors
+from lerobot_dexskills.policies.dexskills.processor_dexskills import make_dexskills_pre_post_processors
 from lerobot_dexskills.skills import skill
 
 TINY = {"encoder_dims": (32, 32), "latent_dim": 16, "label_decoder_dims": (16,), "skill_bank_hidden_dims": (16,)}
@@ -40,7 +40,8 @@ def test_config_derives_window_indices_and_validates():
     assert cfg.observation_delta_indices == [-4, -2, 0, 2] and cfg.smoothing_window == 30
     assert DexSkillsConfig(fps=10).observation_delta_indices == [-2, -1, 0, 1]
     for bad, match in [({"variant": "magic"}, "variant must be one of"), ({"mode": "dream"}, "mode must be"),
-                       ({"plan": "reach,fly"}, "unknown skill name"), ({"window_offsets_s": (-0.125, 0.0)}, "whole number of frames")]:
+                       ({"plan": "reach,fly"}, "unknown skill name"), ({"window_offsets_s": (-0.125, 0.0)}, "whole number of frames"),
+                       ({"variant": "pretrained_ae", "pretrain_steps": 1000}, "its label decoder never trains")]:
         with pytest.raises(ValueError, match=match):
             DexSkillsConfig(**bad)
 
@@ -145,6 +146,41 @@ def test_plan_from_the_task_string_and_recognise_mode():
     assert rec._history.shape[1] == 5  # t-4 ... t kept per row
 
 
+def test_recognise_mode_acts_with_the_skill_it_recognises():
+    policy = DexSkillsPolicy(tiny_config(mode="recognise")).eval()
+    obs = frame(2)
+    with torch.no_grad():
+        policy.segmenter.label_head.bias.copy_(torch.full((20,), -10.0))
+        policy.segmenter.label_head.bias[skill("pour").index] = 10.0
+    action = policy.select_action(obs)
+    assert [c.name for c in policy.current_skill] == ["pour", "pour"] and min(c.confidence for c in policy.current_skill) > 0.9
+    torch.testing.assert_close(action, policy.skill_bank.mlps[skill("pour").index](policy._bank_obs(obs)))
+    with torch.no_grad():
+        policy.segmenter.label_head.bias.copy_(torch.full((20,), -10.0))
+        policy.segmenter.label_head.bias[skill("flip").index] = 10.0
+    names = []
+    for _ in range(policy.config.smoothing_window):  # the smoothed recognition moves over within the window
+        action = policy.select_action(obs)
+        names.append(policy.current_skill[0].name)
+    assert names[0] == "pour" and names[-1] == "flip"
+    torch.testing.assert_close(action, policy.skill_bank.mlps[skill("flip").index](policy._bank_obs(obs)))
+
+
+def test_predict_action_chunk_is_one_acting_step():
+    import copy
+
+    a = DexSkillsPolicy(tiny_config(plan="reach,grasp", transition="operator")).eval()
+    b = copy.deepcopy(a)
+    for t in range(4):
+        obs = frame(2)
+        if t == 2:
+            a.next_skill([0])
+            b.next_skill([0])
+        torch.testing.assert_close(a.predict_action_chunk(obs)[:, 0], b.select_action(obs))
+        assert a._plan_pos.tolist() == b._plan_pos.tolist() and a._steps_in_skill.tolist() == b._steps_in_skill.tolist()
+        torch.testing.assert_close(a._history, b._history)
+
+
 def test_bad_observations_are_refused_or_held_safely():
     policy = DexSkillsPolicy(tiny_config(plan="reach")).eval()
     with pytest.raises(ValueError, match="missing 'observation.haptic_features'"):
@@ -158,21 +194,46 @@ def test_bad_observations_are_refused_or_held_safely():
     second = policy.select_action(bad)
     assert torch.isfinite(second).all()
     torch.testing.assert_close(second[1], first[1])  # row 1 holds its last safe action
-    assert policy.faults == 1
+    assert policy.faults == 1 and [c.faulted for c in policy.current_skill] == [False, True]
+    third = policy.select_action(good)  # the episode goes on
+    assert torch.isfinite(third).all() and not any(c.faulted for c in policy.current_skill)
 
 
-def test_zero_variance_dims_stay_finite_after_normalisation():
-    stats = {"observation.state": {"mean": torch.zeros(27), "std": torch.ones(27)}, "action": {"mean": torch.zeros(9), "std": torch.ones(9)},
-             "observation.haptic_features": {"mean": torch.zeros(83), "std": torch.ones(83)}}
-    stats["observation.state"]["std"][12] = 0.0
-    stats["observation.haptic_features"]["std"][12:15] = 0.0
-    guarded = guard_constant_dims(stats, 0.01)["observation.state"]["std"]
-    assert guarded[12] == 1.0 and guarded[0] == 1.0 and stats["observation.state"]["std"][12] == 0.0  # a copy
-    pre, _ = make_dexskills_pre_post_processors(tiny_config(), stats)
-    obs = {"observation.state": torch.full((1, 27), 0.5), "observation.haptic_features": torch.full((1, 83), 0.5)}
-    out = pre(obs)
-    torch.testing.assert_close(out["observation.state"], obs["observation.state"])  # mean 0, std 1 / guarded dims
-    torch.testing.assert_close(out["observation.haptic_features"], obs["observation.haptic_features"])
+def test_constant_dims_are_only_centred_on_every_load_path(tmp_path):
+    """Fresh processors, a reload, and a reload with the stats replaced as `lerobot-train --policy.path`
+    does (raw dataset stats into LeRobot's normaliser): a dim constant in training is only centred."""
+    from lerobot.policies import make_pre_post_processors
+
+    def stats():
+        s = {k: {"mean": torch.full((d,), 2.0), "std": torch.full((d,), 0.5)} for k, d in
+             (("observation.state", 27), ("observation.haptic_features", 83), ("action", 9))}
+        s["observation.state"]["mean"][12], s["observation.state"]["std"][12] = 1.49, 4e-4  # float noise of a constant
+        s["action"]["std"][3] = 0.0
+        return s
+
+    cfg = tiny_config()
+    pre, post = make_dexskills_pre_post_processors(cfg, stats())
+    pre.save_pretrained(tmp_path)
+    post.save_pretrained(tmp_path)
+    features = {**cfg.input_features, **cfg.output_features}
+    fine_tune = {  # what lerobot_train.py passes with --policy.path (not --resume)
+        "preprocessor_overrides": {"normalizer_processor": {"stats": stats(), "features": features, "norm_map": cfg.normalization_mapping}},
+        "postprocessor_overrides": {"unnormalizer_processor": {"stats": stats(), "features": cfg.output_features,
+                                                               "norm_map": cfg.normalization_mapping}},
+    }
+    paths = {"fresh": (pre, post), "reloaded": make_pre_post_processors(cfg, pretrained_path=str(tmp_path)),
+             "fine-tune": make_pre_post_processors(cfg, pretrained_path=str(tmp_path), **fine_tune)}
+    obs = {"observation.state": torch.full((3, 4, 27), 2.5), "observation.haptic_features": torch.full((3, 4, 83), 2.5)}
+    obs["observation.state"][..., 12] = 1.49 + 0.03
+    for name, (p, q) in paths.items():
+        out = p(obs | {"action": torch.full((3, 9), 2.5)})
+        assert out["observation.state"].shape == (3, 4, 27), name  # the probe rows are gone
+        torch.testing.assert_close(out["observation.state"][..., 12], torch.full((3, 4), 0.03), atol=1e-4, rtol=0, msg=name)
+        torch.testing.assert_close(out["observation.state"][..., 0], torch.full((3, 4), 1.0), msg=name)  # z-scored
+        torch.testing.assert_close(out["action"][:, 3], torch.full((3,), 0.5), msg=name)  # std 0: centred
+        action = q(torch.full((3, 9), 0.5))
+        torch.testing.assert_close(action[:, 0], torch.full((3,), 2.25), msg=name)  # 0.5 * 0.5 + 2
+        torch.testing.assert_close(action[:, 3], torch.full((3,), 2.0), msg=name)  # never moved in training: its mean
 
 
 def test_online_classifier_matches_eager_and_follows_weight_updates():

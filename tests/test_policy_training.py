@@ -1,5 +1,6 @@
 """The real LeRobot training loop on the converted release, tiny budgets: fresh, fine-tune, resume;
-checkpoints reload bit-exactly; segment and evaluate write what they promise."""
+checkpoints are LeRobot's; segment and evaluate write what they promise. (Reloaded outputs against
+the trained policy's, and step / optimiser / weights continuing on resume: `test_policy_sim.py`.)"""
 
 from __future__ import annotations
 
@@ -11,8 +12,6 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-import torch
-from safetensors.torch import load_file
 
 from lerobot_dexskills.cli import main
 from lerobot_dexskills.evaluation.metrics import METRIC_KEYS
@@ -39,17 +38,24 @@ def trained(converted, tmp_path_factory) -> Path:
     return out
 
 
-def test_checkpoint_is_lerobots_and_reloads_bit_exactly(trained):
+def test_checkpoint_is_lerobots(trained, converted):
     ckpt = trained / "checkpoints" / "last" / "pretrained_model"
     for name in ("config.json", "model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json", "train_config.json"):
         assert (ckpt / name).is_file(), name
-    assert json.loads((ckpt / "config.json").read_text())["type"] == "dexskills"
+    config = json.loads((ckpt / "config.json").read_text())
+    assert config["type"] == "dexskills" and config["output_features"]["action"]["shape"] == [9]
     policy, _ = load_policy(ckpt)
-    saved = load_file(ckpt / "model.safetensors")
-    state = policy.state_dict()
-    assert set(saved) == set(state)
-    assert all(torch.equal(saved[k], state[k]) for k in saved)
-    assert int(policy.train_step) == 6 and policy.skill_duration_s.min() > 0.3
+    assert policy.config.bank_keys == ("observation.state", "observation.haptic_features")
+    assert int(policy.train_step) == 6 and policy.skill_duration_s.min() > 0.3 and (policy.skill_episodes > 0).all()
+    from lerobot.datasets import LeRobotDatasetMetadata
+
+    from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy
+
+    root = converted.output / "primitives"
+    fabricated = DexSkillsPolicy(policy.config, dataset_meta=LeRobotDatasetMetadata("local/dexskills_primitives", root=root)).fabricated_index
+    frames = pd.concat([pd.read_parquet(f) for f in sorted((root / "data").glob("*/*.parquet"))])
+    edge = sum(int(pd.Series(v).iloc[0]) == -1 for v in frames["release.sample_index"])
+    assert len(fabricated) == edge > 0  # the converter's rebuilt edge frames: left out of the bank's loss
 
 
 def test_fine_tune_and_resume_from_a_checkpoint(trained, converted, tmp_path):

@@ -15,6 +15,7 @@ from lerobot_dexskills.skills import parse_skill_sequence
 HAPTIC_FEATURES = "observation.haptic_features"
 STATE = "observation.state"
 ENV_STATE = "observation.environment_state"
+SKILLS_DONE = "observation.skills_done"  # the env's count of completed skills: an oracle, never an input
 
 # Segmenter variants (the paper's Table III, "Comparative Performance Evaluation"):
 # name -> (input/target keys, decoder target: "next" window, "same" window, or None = no decoder)
@@ -37,8 +38,12 @@ class DexSkillsConfig(PreTrainedConfig):
     Inputs: `observation.haptic_features` (83) and `observation.state` (27) in the release's layout
     (the converter's datasets, or recordings of the `ur5_allegro` robot); optionally
     `observation.environment_state` (the object pose, which the paper's skill policies assume known).
-    Output: `action`, whatever its width in the dataset. Labels come from each training frame's
-    `task` string (a primitive frame's task is its skill's snake_case name).
+    `observation.skills_done` (a simulator's count of completed skills) is an oracle, not an
+    observation: it is dropped from the inputs (neither normalised nor learnt from) and read raw
+    only by `transition="oracle"`.
+    Output: `action`, whatever its width in the dataset (the release's 9-d teleoperation command,
+    the robot's 18-d [ΔEE, ΔFingertip]). Labels come from each training frame's `task` string (a
+    primitive frame's task is its skill's snake_case name).
 
     Inputs:
         feature_layout_version: how the policy's state / haptic features are computed
@@ -68,26 +73,40 @@ class DexSkillsConfig(PreTrainedConfig):
         reconstruction_weight / classification_weight: weights of MSE(target window) and CE(skill).
         pretrain_steps: for `pretrained_ae`, optimiser steps of AE-only training before the label
             decoder is trained alone on the frozen encoder (the step counter is saved in checkpoints).
+            Must be below `scheduler_decay_steps` (the run's length in the recipe), else the label
+            decoder would never train.
         pretrain_dropout: for `pretrained_ae`, dropout in the autoencoder (`dropout` still applies to
             the label decoder). 0: an autoencoder trained without labels under dropout keeps little
             skill information in its latent (README, "Segmentation results").
         excluded_feature_dims: haptic feature dims never fed to the segmenter (default: the
             triu(log cov) terms 71-82, which cannot be recomputed for new recordings).
-        normalization_std_floor: dims whose training standard deviation is below it are only centred
+        normalization_std_floor: dims whose normalisation scale (std) is below it are only centred
             (std taken as 1), so dims constant in the training data (state 12, features 12-14) do not
-            blow up on other data.
+            blow up on other data (`processor_dexskills.ScaleFloorStep`, on every load path).
 
     Skill bank:
+        skill_bank_keys: the observations each skill's MLP acts from (current frame). None: every one
+            of `observation.state` (hand joints, touch, EE position: where the robot is),
+            `observation.haptic_features` (EE orientation and velocity, fingertip poses: the frames
+            the ΔEE / ΔFingertip action moves; the segmenter's excluded dims left out here too) and
+            `observation.environment_state` (the object pose: where to reach, which the paper's skill
+            policies assume known) that the dataset has. The release has no object pose, so its
+            bank acts from the robot's own state; a simulated dataset adds the pose.
         skill_bank_hidden_dims: hidden widths of each skill's MLP.
         segmenter_loss_weight / skill_bank_loss_weight: weights of the two parts in `forward`'s loss.
 
     Smoothing and acting:
         smoothing_window_s: the paper's 1.5 s window of summed softmax probabilities.
-        mode: `plan` follows `plan` (or the `task` string sent with observations) as a comma-separated
-            list of snake_case skills; `recognise` segments online and acts with the recognised skill.
+        mode: `plan` follows `plan`, else the row's entry in `plans`, else the `task` string sent with
+            observations, as a comma-separated list of snake_case skills; `recognise` segments online
+            and acts with the recognised skill.
         plan: the skill sequence for `plan` mode, e.g. "reach,flip,pre_touch,touch".
+        plans: path of a JSON file {task description: skill sequence}; in `plan` mode each row's
+            `task` string (an env's task description) selects its plan. A task missing from the file
+            is an error. Plans naming a skill the bank has no demonstrations of are refused at reset.
         transition: `auto` advances the plan by the rule documented in `modeling_dexskills`; `operator`
-            advances only on `policy.next_skill()` (the paper's operator).
+            advances only on `policy.next_skill()` (the paper's operator); `oracle` follows the env's
+            `observation.skills_done` (the operator played by the simulator's skill-goal signal).
         min_skill_fraction / max_skill_fraction: the auto rule's bounds, as fractions of a skill's
             median demonstrated duration.
         switch_confidence: smoothed probability of the next planned skill that triggers an early switch.
@@ -116,11 +135,12 @@ class DexSkillsConfig(PreTrainedConfig):
     label_smoothing: float = 0.1
     reconstruction_weight: float = 1.0
     classification_weight: float = 1.0
-    pretrain_steps: int = 1000
+    pretrain_steps: int = 279  # half the default schedule
     pretrain_dropout: float = 0.0
     excluded_feature_dims: tuple[int, ...] = tuple(range(71, 83))
     normalization_std_floor: float = 1e-2
 
+    skill_bank_keys: tuple[str, ...] | None = None
     skill_bank_hidden_dims: tuple[int, ...] = (256, 256)
     segmenter_loss_weight: float = 1.0
     skill_bank_loss_weight: float = 1.0
@@ -128,6 +148,7 @@ class DexSkillsConfig(PreTrainedConfig):
     smoothing_window_s: float = 1.5
     mode: str = "plan"
     plan: str | None = None
+    plans: str | None = None
     transition: str = "auto"
     min_skill_fraction: float = 0.5
     max_skill_fraction: float = 1.5
@@ -154,8 +175,8 @@ class DexSkillsConfig(PreTrainedConfig):
             raise ValueError(f"variant must be one of {list(VARIANTS)}, got {self.variant!r}")
         if self.mode not in ("plan", "recognise"):
             raise ValueError(f"mode must be 'plan' or 'recognise', got {self.mode!r}")
-        if self.transition not in ("auto", "operator"):
-            raise ValueError(f"transition must be 'auto' or 'operator', got {self.transition!r}")
+        if self.transition not in ("auto", "operator", "oracle"):
+            raise ValueError(f"transition must be 'auto', 'operator' or 'oracle', got {self.transition!r}")
         if self.plan is not None:
             parse_skill_sequence(self.plan)  # raises on unknown names
         if self.fps <= 0:
@@ -175,6 +196,11 @@ class DexSkillsConfig(PreTrainedConfig):
         for name in ("offset_noise_std", "scale_noise_std", "input_noise_std"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.variant == "pretrained_ae" and not 0 <= self.pretrain_steps < self.scheduler_decay_steps:
+            raise ValueError(
+                f"pretrained_ae: pretrain_steps ({self.pretrain_steps}) must be in [0, scheduler_decay_steps = "
+                f"{self.scheduler_decay_steps}), else its label decoder never trains; set both for the run's --steps"
+            )
         if not (0.0 <= self.dropout < 1.0 and 0.0 <= self.pretrain_dropout < 1.0):
             raise ValueError(f"dropout and pretrain_dropout must be in [0, 1), got {self.dropout}, {self.pretrain_dropout}")
         if self.normalization_std_floor <= 0:
@@ -220,6 +246,14 @@ class DexSkillsConfig(PreTrainedConfig):
     def decoder_target(self) -> str | None:
         return VARIANTS[self.variant][1]
 
+    @property
+    def bank_keys(self) -> tuple[str, ...]:
+        """The skill bank's inputs: `skill_bank_keys`, else those of (state, haptic features,
+        environment state) that the input features hold."""
+        if self.skill_bank_keys is not None:
+            return tuple(self.skill_bank_keys)
+        return tuple(k for k in (STATE, HAPTIC_FEATURES, ENV_STATE) if k in self.input_features)
+
     def get_optimizer_preset(self) -> AdamWConfig:
         return AdamWConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay, grad_clip_norm=self.optimizer_grad_clip_norm)
 
@@ -232,6 +266,7 @@ class DexSkillsConfig(PreTrainedConfig):
         )
 
     def validate_features(self) -> None:
+        self.input_features.pop(SKILLS_DONE, None)  # an oracle signal (see the class docstring)
         expected = {HAPTIC_FEATURES: FEATURE_DIM, STATE: STATE_DIM}
         for key in self.segmenter_keys:
             ft = self.input_features.get(key)
@@ -241,3 +276,6 @@ class DexSkillsConfig(PreTrainedConfig):
                 raise ValueError(f"{key} must have shape ({expected[key]},) (the release's layout), got {tuple(ft.shape)}")
         if "action" not in self.output_features:
             raise ValueError("the dexskills policy needs an 'action' output feature")
+        missing = [k for k in self.bank_keys if k not in self.input_features]
+        if missing or not self.bank_keys:
+            raise ValueError(f"skill_bank_keys {list(self.bank_keys)}: not among the input features {sorted(self.input_features)}")

@@ -2,38 +2,49 @@
 
 Training (`forward`): the segmenter (auto-regressive autoencoder + label decoder, or one of the
 paper's baselines, see `VARIANTS`) learns skill labels from each frame's `task` string; each
-skill's MLP learns the demonstrated action by behaviour cloning on that skill's frames only.
-One loss, both parts logged separately, so one `lerobot-train` run trains everything.
+skill's MLP learns the demonstrated action by behaviour cloning on that skill's frames only,
+from `config.bank_keys`. Frames that are not released samples (`release.sample_index == -1`:
+edge frames the converter rebuilt with a repeated action) are left out of the bank's loss; LeRobot's
+pipeline drops that column before `forward`, so the policy reads it from the dataset at
+construction and recognises those frames by their `index`. One loss, both parts logged
+separately, so one `lerobot-train` run trains everything.
 
 Acting (`select_action`), per batch row:
 - `recognise` mode: the skill is the causal smoothing (over `smoothing_window_s`) of the
   segmenter's probabilities on the last frames.
-- `plan` mode: the skill follows a sequence (config `plan`, else the row's `task` string).
-  With `transition="operator"` only `next_skill()` advances it (the paper's operator). With
-  `transition="auto"` the rule learned from the demonstrations is: leave skill s once the time
-  spent in it reaches `max_skill_fraction` x its median demonstrated duration, or earlier (but
-  after `min_skill_fraction` x that duration) when the segmenter's causally smoothed
-  recognition of the next planned skill reaches `switch_confidence`.
+- `plan` mode: the skill follows a sequence (config `plan`, else the row's task in the `plans`
+  file, else the row's `task` string). With `transition="operator"` only `next_skill()` advances
+  it (the paper's operator); with `transition="oracle"` the env's `observation.skills_done` does.
+  With `transition="auto"` the rule learned from the demonstrations is: leave skill s once the
+  time spent in it reaches `max_skill_fraction` x its median demonstrated duration, or earlier
+  (but after `min_skill_fraction` x that duration) when the segmenter's causally smoothed
+  recognition of the next planned skill reaches `switch_confidence`. A plan naming a skill the
+  training data had no demonstration of is refused at `reset()` (before an episode starts).
 A frame with NaN/Inf values is not used: the row holds its last safe action (zeros, i.e. the
-dataset's mean action, before the first one) and the fault is counted in `faults`.
+dataset's mean action, before the first one) and the fault is counted in `faults` and flagged in
+that row's `current_skill`.
 """
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
+import pandas as pd
 import torch
 import torch.nn.functional as F  # noqa: N812
+from safetensors import safe_open
 from torch import Tensor, nn
 
 from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot_dexskills.evaluation.smoothing import CausalSmoother
 from lerobot_dexskills.layout import FEATURE_DIM, check_feature_layout
 from lerobot_dexskills.policies.dexskills.configuration_dexskills import (
-    ENV_STATE, HAPTIC_FEATURES, STATE, DexSkillsConfig,
+    HAPTIC_FEATURES, SKILLS_DONE, STATE, DexSkillsConfig,
 )
 from lerobot_dexskills.policies.dexskills.segmenter import MLP, FrozenClassifier, HapticSegmenter
 from lerobot_dexskills.skills import NUM_SKILLS, SKILLS, parse_skill_sequence
@@ -49,6 +60,7 @@ class CurrentSkill:
     index: int
     name: str
     confidence: float  # smoothed segmenter probability of the recognised skill
+    faulted: bool = False  # this frame had NaN/Inf values: the row held its last safe action
 
 
 class SkillBank(nn.Module):
@@ -109,26 +121,40 @@ class DexSkillsPolicy(PreTrainedPolicy):
             use_decoder=target is not None,
             autoencoder_dropout=config.pretrain_dropout if config.variant == "pretrained_ae" else None,
         )
-        self.bank_keys = [k for k in (STATE, ENV_STATE) if k in config.input_features]
-        bank_in = sum(config.input_features[k].shape[0] for k in self.bank_keys)
+        widths = {**{k: ft.shape[0] for k, ft in config.input_features.items()}, **widths}
+        self.bank_in = sum(widths[k] for k in config.bank_keys)
         self.action_dim = config.output_features["action"].shape[0]
-        self.skill_bank = SkillBank(NUM_SKILLS, bank_in, config.skill_bank_hidden_dims, self.action_dim)
-        # Saved in checkpoints: the "pre-trained AE" stage counter and the demonstrated durations.
+        self.skill_bank = SkillBank(NUM_SKILLS, self.bank_in, config.skill_bank_hidden_dims, self.action_dim)
+        # Saved in checkpoints: the "pre-trained AE" stage counter and what the demonstrations taught
+        # (median duration and number of episodes per skill; -1: trained without dataset metadata).
         self.register_buffer("train_step", torch.zeros((), dtype=torch.long))
-        self.register_buffer("skill_duration_s", _median_durations(dataset_meta, config.fps))
+        durations, episodes = _skill_facts(dataset_meta, config.fps)
+        self.register_buffer("skill_duration_s", durations)
+        self.register_buffer("skill_episodes", episodes)
+        # The dataset's facts win over a checkpoint's when fine-tuning on it (`_load_as_safetensor`).
+        self._dataset_facts = (durations.clone(), episodes.clone()) if dataset_meta is not None else None
+        self.register_buffer("fabricated_index", _fabricated_frames(dataset_meta), persistent=False)
+        self._plans_by_task = _read_plans(config.plans) if config.plans else None
         self.faults = 0
         self._online_classifier = FrozenClassifier(self.segmenter)  # a plain attribute: not in the state dict
         self.reset()
 
     @classmethod
     def _load_as_safetensor(cls, model: "DexSkillsPolicy", model_file: str, map_location: str, strict: bool) -> "DexSkillsPolicy":
-        """Always strict: weights that do not fit the config are an error, never silently left random."""
+        """Always strict: weights that do not fit the config are an error, never silently left random.
+        An action size that differs from the dataset's or env's (LeRobot sets `output_features`
+        from them before loading) is named as such. Fine-tuning keeps the new dataset's skill facts."""
+        _check_action_size(model, model_file)
         try:
-            return super()._load_as_safetensor(model, model_file, map_location, strict=True)
+            policy = super()._load_as_safetensor(model, model_file, map_location, strict=True)
         except RuntimeError as exc:
             detail = next((line.strip() for line in str(exc).splitlines()[1:] if line.strip()), str(exc))
             raise ValueError(f"{model_file} does not fit this dexskills config ({detail}); "
                              "load a checkpoint with the config.json saved beside it") from None
+        if policy._dataset_facts is not None:
+            policy.skill_duration_s.copy_(policy._dataset_facts[0])
+            policy.skill_episodes.copy_(policy._dataset_facts[1])
+        return policy
 
     def generate_model_card(self, dataset_repo_id: str, model_type: str, license: str | None, tags: list[str] | None,
                             cfg=None, dataset_meta=None):
@@ -172,9 +198,11 @@ class DexSkillsPolicy(PreTrainedPolicy):
         stats["classification_loss"] = ce.item()
         stats["segmenter_accuracy"] = (logits[valid].argmax(-1) == labels[valid]).float().mean().item() if valid.any() else math.nan
 
-        actions = self.skill_bank(self._bank_obs(batch), labels)
-        bank_loss = F.mse_loss(actions, batch["action"])
+        real = self._released(batch)
+        actions = self.skill_bank(self._bank_obs(batch)[real], labels[real])
+        bank_loss = F.mse_loss(actions, batch["action"][real]) if real.any() else actions.sum() * 0
         stats["skill_bank_loss"] = bank_loss.item()
+        stats["skill_bank_frames"] = float(real.float().mean())
         loss = cfg.segmenter_loss_weight * seg_loss + cfg.skill_bank_loss_weight * bank_loss
         stats["segmenter_loss"] = float(seg_loss.detach()) if isinstance(seg_loss, Tensor) else float(seg_loss)
         if self.training:
@@ -239,10 +267,23 @@ class DexSkillsPolicy(PreTrainedPolicy):
                 valid &= ~pad[:, [pos[d] for d in needed]].any(-1)
         return x, target, valid
 
+    def _released(self, batch: dict) -> Tensor:
+        """Rows that are real demonstration frames (not rebuilt edge frames, see the module docstring)."""
+        n = batch["action"].shape[0]
+        if "index" not in batch or not len(self.fabricated_index):
+            return torch.ones(n, dtype=torch.bool, device=batch["action"].device)
+        index = torch.as_tensor(batch["index"]).reshape(n).to(self.fabricated_index.device)
+        return ~torch.isin(index, self.fabricated_index).to(batch["action"].device)
+
     def _bank_obs(self, batch: dict) -> Tensor:
-        """The skill bank's observation at the current frame: [B, in_dim]."""
+        """The skill bank's observation at the current frame: [B, bank_in] (single frames [B, D]
+        or windows [B, T, D] at `observation_delta_indices`)."""
         now = self.config.observation_delta_indices.index(0)
-        return torch.cat([batch[k][:, now] if batch[k].ndim == 3 else batch[k] for k in self.bank_keys], dim=-1)
+        parts = []
+        for key in self.config.bank_keys:
+            x = batch[key][:, now] if batch[key].ndim == 3 else batch[key]
+            parts.append(x.index_select(-1, self.feature_dims) if key == HAPTIC_FEATURES else x)
+        return torch.cat(parts, dim=-1)
 
     # -- segmentation ------------------------------------------------------------------------
     @torch.no_grad()
@@ -260,7 +301,12 @@ class DexSkillsPolicy(PreTrainedPolicy):
 
     # -- acting ------------------------------------------------------------------------------
     def reset(self) -> None:
-        """Forget history, plans and smoothing (LeRobot calls it at every episode start)."""
+        """Forget history, plans and smoothing (LeRobot calls it at every episode start); refuse
+        configured plans the bank cannot execute."""
+        if self.config.mode == "plan":
+            named = [self.config.plan] if self.config.plan else []
+            for plan in [*named, *(self._plans_by_task or {}).values()]:
+                self._check_plan(plan)
         self._history: Tensor | None = None  # [B, H, frame_dim] normalised segmenter frames, oldest first
         self._smoother = CausalSmoother(self.config.smoothing_window)
         self._plan: list[list[int]] = []
@@ -279,15 +325,31 @@ class DexSkillsPolicy(PreTrainedPolicy):
             self._plan_pos[row] += 1
             self._steps_in_skill[row] = 0
 
+    def _check_plan(self, plan: str | list[int]) -> list[int]:
+        """A plan's skill indices; unknown names and skills without demonstrations are errors."""
+        skills = [s.index for s in parse_skill_sequence(plan)] if isinstance(plan, str) else plan
+        unseen = [SKILLS[s].name for s in skills if int(self.skill_episodes[s]) == 0]
+        if unseen:
+            taught = [SKILLS[s].name for s in range(NUM_SKILLS) if int(self.skill_episodes[s]) > 0]
+            raise ValueError(f"plan {','.join(SKILLS[s].name for s in skills)!r} names skill(s) {unseen} that the skill bank "
+                             f"has no demonstrations of; it was trained on {taught}")
+        return skills
+
     def _start_plans(self, batch: dict, n: int) -> None:
+        tasks = batch.get("task")
+        tasks = [tasks] * n if isinstance(tasks, str) else tasks
         if self.config.plan is not None:
             sequences = [self.config.plan] * n
+        elif tasks is None:
+            raise ValueError("plan mode needs a skill sequence: set --policy.plan or --policy.plans, or send it as the task string")
+        elif self._plans_by_task is not None:
+            missing = sorted({t for t in tasks if t not in self._plans_by_task})
+            if missing:
+                raise ValueError(f"task(s) {missing} have no plan in {self.config.plans} (it has {sorted(self._plans_by_task)})")
+            sequences = [self._plans_by_task[t] for t in tasks]
         else:
-            tasks = batch.get("task")
-            if tasks is None:
-                raise ValueError("plan mode needs a skill sequence: set --policy.plan or send it as the task string")
-            sequences = [tasks] * n if isinstance(tasks, str) else list(tasks)
-        self._plan = [[s.index for s in parse_skill_sequence(seq)] for seq in sequences]
+            sequences = list(tasks)
+        self._plan = [self._check_plan(seq) for seq in sequences]
         self._plan_pos = np.zeros(n, dtype=np.int64)
         self._steps_in_skill = np.zeros(n, dtype=np.int64)
 
@@ -306,6 +368,9 @@ class DexSkillsPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
+        """`select_action` as a chunk of one [B, 1, action_dim]. Acting is stateful (the segmenter's
+        window history, the plan position), so this is one acting step, exactly as `select_action`:
+        call one or the other per frame, never both."""
         return self.select_action(batch).unsqueeze(1)
 
     @torch.no_grad()
@@ -338,12 +403,13 @@ class DexSkillsPolicy(PreTrainedPolicy):
         if cfg.mode == "recognise":
             skills = recognised.copy()
         else:
-            skills = np.array([self._plan[r][self._plan_pos[r]] for r in range(n)])
             self._steps_in_skill += 1
             if cfg.transition == "auto":
                 self._auto_transition(recognised, confidence)
-                skills = np.array([self._plan[r][self._plan_pos[r]] for r in range(n)])
-        bank_obs = torch.cat([batch[k] for k in self.bank_keys], dim=-1)
+            elif cfg.transition == "oracle":
+                self._oracle_transition(batch)
+            skills = np.array([self._plan[r][self._plan_pos[r]] for r in range(n)])
+        bank_obs = self._bank_obs(batch)
         if not all_finite:
             bank_obs = bank_obs.nan_to_num(0.0, 0.0, 0.0)
         action = self.skill_bank(bank_obs, skills)
@@ -352,8 +418,19 @@ class DexSkillsPolicy(PreTrainedPolicy):
             logging.warning("dexskills: %d observation row(s) with NaN/Inf; holding the last safe action", int((~finite).sum()))
             action = torch.where(finite[:, None], action, self._last_action)
         self._last_action = action
-        self.current_skill = [CurrentSkill(int(s), SKILLS[int(s)].name, float(c)) for s, c in zip(skills, confidence)]
+        self.current_skill = [CurrentSkill(int(s), SKILLS[int(s)].name, float(c), not bool(f))
+                              for s, c, f in zip(skills, confidence, finite.tolist())]
         return action
+
+    def _oracle_transition(self, batch: dict) -> None:
+        """Plan position = the env's count of completed skills (the last skill once all are done)."""
+        if SKILLS_DONE not in batch:
+            raise ValueError(f"transition='oracle' needs {SKILLS_DONE!r} in every observation (the env's skill-goal count)")
+        done = torch.as_tensor(batch[SKILLS_DONE]).reshape(len(self._plan), -1)[:, 0].nan_to_num(0).cpu().numpy()
+        for r, plan in enumerate(self._plan):
+            pos = int(np.clip(done[r], 0, len(plan) - 1))
+            if pos != self._plan_pos[r]:
+                self._plan_pos[r], self._steps_in_skill[r] = pos, 0
 
     def _auto_transition(self, recognised: np.ndarray, confidence: np.ndarray) -> None:
         cfg = self.config
@@ -370,16 +447,57 @@ class DexSkillsPolicy(PreTrainedPolicy):
                 self._advance(r)
 
 
-def _median_durations(dataset_meta, fps: int) -> Tensor:
-    """Median demonstrated duration (s) of each skill, from episodes whose task is a skill name."""
+def _skill_facts(dataset_meta, fps: int) -> tuple[Tensor, Tensor]:
+    """Median demonstrated duration (s) and number of episodes of each skill, from episodes whose
+    task is a skill name (durations default to DEFAULT_SKILL_DURATION_S; counts are -1 without metadata)."""
     durations = torch.full((NUM_SKILLS,), DEFAULT_SKILL_DURATION_S)
     if dataset_meta is None or getattr(dataset_meta, "episodes", None) is None:
-        return durations
+        return durations, torch.full((NUM_SKILLS,), -1, dtype=torch.long)
     lengths: dict[int, list[int]] = {}
     for tasks, length in zip(dataset_meta.episodes["tasks"], dataset_meta.episodes["length"]):
         names = [t for t in tasks if t in _SKILL_BY_NAME]
         if len(names) == 1:
             lengths.setdefault(_SKILL_BY_NAME[names[0]], []).append(int(length))
+    episodes = torch.zeros(NUM_SKILLS, dtype=torch.long)
     for s, ls in lengths.items():
-        durations[s] = float(np.median(ls)) / fps
-    return durations
+        durations[s], episodes[s] = float(np.median(ls)) / fps, len(ls)
+    return durations, episodes
+
+
+def _fabricated_frames(dataset_meta) -> Tensor:
+    """Dataset indices of frames with `release.sample_index == -1` (none without that column)."""
+    if dataset_meta is None or "release.sample_index" not in getattr(dataset_meta, "features", {}):
+        return torch.zeros(0, dtype=torch.long)
+    files = sorted((Path(dataset_meta.root) / "data").glob("*/*.parquet"))
+    df = pd.concat([pd.read_parquet(f, columns=["index", "release.sample_index"]) for f in files], ignore_index=True)
+    sample = np.asarray(df["release.sample_index"].tolist()).reshape(len(df), -1)[:, 0]
+    return torch.from_numpy(df["index"].to_numpy()[sample == -1].astype(np.int64))
+
+
+def _read_plans(path: str) -> dict[str, list[int]]:
+    """{task description: skill indices} from a plans JSON file; unknown skill names are errors."""
+    try:
+        raw = json.loads(Path(path).read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"--policy.plans={path}: cannot read a JSON plans file ({exc})") from None
+    if not isinstance(raw, dict) or not all(isinstance(v, str) for v in raw.values()):
+        raise ValueError(f"--policy.plans={path}: expected {{task description: 'skill,skill,...'}}")
+    try:
+        return {task: [s.index for s in parse_skill_sequence(plan)] for task, plan in raw.items()}
+    except ValueError as exc:
+        raise ValueError(f"--policy.plans={path}: {exc}") from None
+
+
+def _check_action_size(model: DexSkillsPolicy, model_file: str) -> None:
+    """Name both action sizes when a checkpoint's skill bank does not output the expected action."""
+    last = f"skill_bank.mlps.0.{len(model.skill_bank.mlps[0]) - 1}.weight"
+    with safe_open(model_file, framework="pt") as f:
+        if last not in f.keys():
+            return
+        trained = f.get_slice(last).get_shape()[0]
+    if trained != model.action_dim:
+        raise ValueError(
+            f"{model_file}: this dexskills policy was trained with a {trained}-d action, but the dataset or environment "
+            f"it is used with has a {model.action_dim}-d action. A policy trained on the release (9-d teleoperation "
+            "command) cannot drive the simulated robot (18-d [ΔEE, ΔFingertip]): train one on a simulated dataset."
+        )

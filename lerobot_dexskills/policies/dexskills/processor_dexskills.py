@@ -1,37 +1,119 @@
 """Pre/post-processing of the `dexskills` policy: LeRobot's default pipelines (rename, batch,
-device, normalise / unnormalise) with one guard: a dim whose training standard deviation is
+device, normalise / unnormalise) with one guard: a dim whose normalisation scale (its std) is
 below `normalization_std_floor` (state dim 12 and haptic feature dims 12-14 in the release,
 constant up to float noise) is only centred (its std is taken as 1), so other data's values
 there pass through in their own units instead of being blown up by 1/std.
+
+The guard cannot live in the statistics: `lerobot-train --policy.path=...` (fine-tuning) rebuilds
+LeRobot's `normalizer_processor` / `unnormalizer_processor` with the new dataset's raw stats, and
+its overrides require those two steps by name. So the normalisers stay LeRobot's, the single
+source of statistics on every load path, and two registered steps bracket each of them:
+`ScaleFloorProbe` appends two probe rows (all 0, all 1) to every tensor it guards, and
+`ScaleFloorStep` reads the normaliser's per-dim affine map off them, removes them, and re-maps
+the dims whose scale is below the floor. Every LeRobot normalisation mode is affine per dim, so
+this holds whatever the mode or the stats.
 """
 
 from __future__ import annotations
 
+from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
 import torch
 
-from lerobot.processor import PolicyAction, PolicyProcessorPipeline, make_default_pre_post_processors
+from lerobot.configs import PipelineFeatureType, PolicyFeature
+from lerobot.lerobot_types import EnvTransition, TransitionKey
+from lerobot.processor import (
+    NormalizerProcessorStep,
+    PolicyAction,
+    PolicyProcessorPipeline,
+    ProcessorStep,
+    ProcessorStepRegistry,
+    UnnormalizerProcessorStep,
+    make_default_pre_post_processors,
+)
+from lerobot.utils.constants import ACTION
 from lerobot_dexskills.policies.dexskills.configuration_dexskills import DexSkillsConfig
 
+PROBE_ROWS = 2  # inputs 0 and 1: an affine map y = a x + b is then b = y(0), a = y(1) - y(0)
 
-def guard_constant_dims(stats: dict[str, dict[str, Any]] | None, floor: float) -> dict[str, dict[str, Any]] | None:
-    """A copy of `stats` whose `std` entries below `floor` are replaced by 1."""
-    if stats is None:
-        return None
+
+def _guarded(transition: EnvTransition, keys: list[str]) -> dict[tuple[TransitionKey, str], torch.Tensor]:
+    """The transition's tensors named in `keys`: observation entries and the action."""
     out = {}
-    for key, s in stats.items():
-        s = dict(s)
-        if "std" in s:
-            std = s["std"]
-            if isinstance(std, torch.Tensor):
-                s["std"] = torch.where(std < floor, torch.ones_like(std), std)
-            else:
-                std = np.asarray(std)
-                s["std"] = np.where(std < floor, 1.0, std).astype(std.dtype)
-        out[key] = s
+    for key in keys:
+        if key == ACTION:
+            value = transition.get(TransitionKey.ACTION)
+        else:
+            value = (transition.get(TransitionKey.OBSERVATION) or {}).get(key)
+        if isinstance(value, torch.Tensor) and value.is_floating_point():
+            out[(TransitionKey.ACTION if key == ACTION else TransitionKey.OBSERVATION, key)] = value
     return out
+
+
+def _put(transition: EnvTransition, where: TransitionKey, key: str, value: torch.Tensor) -> None:
+    if where == TransitionKey.ACTION:
+        transition[TransitionKey.ACTION] = value
+    else:
+        transition[TransitionKey.OBSERVATION] = {**transition[TransitionKey.OBSERVATION], key: value}
+
+
+@ProcessorStepRegistry.register(name="dexskills_scale_floor_probe")
+@dataclass
+class ScaleFloorProbe(ProcessorStep):
+    """Appends rows of 0 and 1 to each guarded tensor (batch first); `ScaleFloorStep` removes them."""
+
+    keys: list[str] = field(default_factory=list)
+
+    def __call__(self, transition: EnvTransition) -> EnvTransition:
+        out = transition.copy()
+        for (where, key), x in _guarded(transition, self.keys).items():
+            probe = torch.stack([torch.zeros_like(x[0]), torch.ones_like(x[0])])
+            _put(out, where, key, torch.cat([x, probe]))
+        return out
+
+    def get_config(self) -> dict[str, Any]:
+        return {"keys": list(self.keys)}
+
+    def transform_features(self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]) -> dict:
+        return features
+
+
+@ProcessorStepRegistry.register(name="dexskills_scale_floor")
+@dataclass
+class ScaleFloorStep(ProcessorStep):
+    """After a normaliser (`inverse=False`) or an unnormaliser (`inverse=True`) bracketed by a
+    `ScaleFloorProbe`: dims whose raw-data scale is below `floor` are re-mapped as if their std
+    were 1 (normalised = raw - mean; raw = normalised + mean), the others are left as they are."""
+
+    keys: list[str] = field(default_factory=list)
+    floor: float = 1e-2
+    inverse: bool = False
+
+    def __call__(self, transition: EnvTransition) -> EnvTransition:
+        out = transition.copy()
+        for (where, key), y in _guarded(transition, self.keys).items():
+            y, (y0, y1) = y[:-PROBE_ROWS], y[-PROBE_ROWS:]
+            gain = y1 - y0  # 1 / std normalising, std unnormalising (+ eps, per dim)
+            if self.inverse:  # y = std * n + mean: the policy's n was in raw units minus the mean
+                small = (gain.abs() < self.floor) & (gain != 0)  # std 0: the dim never moved, keep the mean
+                fixed = (y - y0) / torch.where(small, gain, torch.ones_like(gain)) + y0
+            else:  # y = (x - mean) / std: give back x - mean
+                small = gain.abs() > 1 / self.floor
+                fixed = y / torch.where(small, gain, torch.ones_like(gain))
+            _put(out, where, key, torch.where(small, fixed, y))
+        return out
+
+    def get_config(self) -> dict[str, Any]:
+        return {"keys": list(self.keys), "floor": self.floor, "inverse": self.inverse}
+
+    def transform_features(self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]) -> dict:
+        return features
+
+
+def _bracket(pipeline: PolicyProcessorPipeline, step_type: type, keys: list[str], floor: float, inverse: bool) -> None:
+    at = next(i for i, s in enumerate(pipeline.steps) if isinstance(s, step_type))
+    pipeline.steps[at:at + 1] = [ScaleFloorProbe(keys), pipeline.steps[at], ScaleFloorStep(keys, floor, inverse)]
 
 
 def make_dexskills_pre_post_processors(
@@ -41,6 +123,10 @@ def make_dexskills_pre_post_processors(
     PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
     PolicyProcessorPipeline[PolicyAction, PolicyAction],
 ]:
-    """LeRobot's standard step names (`rename_observations_processor`, `device_processor`,
-    `normalizer_processor`, `unnormalizer_processor`), so train/eval overrides apply."""
-    return make_default_pre_post_processors(config, guard_constant_dims(dataset_stats, config.normalization_std_floor))
+    """LeRobot's default pipelines (standard step names, so train/eval overrides apply), each
+    normaliser bracketed by the scale floor."""
+    pre, post = make_default_pre_post_processors(config, dataset_stats)
+    keys = [*config.input_features, *config.output_features]
+    _bracket(pre, NormalizerProcessorStep, keys, config.normalization_std_floor, inverse=False)
+    _bracket(post, UnnormalizerProcessorStep, list(config.output_features), config.normalization_std_floor, inverse=True)
+    return pre, post
