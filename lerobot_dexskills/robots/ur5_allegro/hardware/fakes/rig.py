@@ -11,6 +11,7 @@ import subprocess
 import sys
 import threading
 import uuid
+from pathlib import Path
 
 import can
 import numpy as np
@@ -27,14 +28,16 @@ from lerobot_dexskills.sim.scene import ARM_HOME
 
 
 class FakeURController:
-    """`rtde_server` in a subprocess on its own loopback address (127.x.y.z: ur_rtde's
+    """`rtde_server.py` in a subprocess (run as a script: it imports nothing of the
+    package, so it starts in milliseconds) on its own loopback address (127.x.y.z: ur_rtde's
     ports are fixed, so parallel fakes need distinct hosts)."""
 
-    def __init__(self, q0: tuple[float, ...], version: str = "5.11.1.108318"):
+    def __init__(self, q0: tuple[float, ...], version: str = "5.11.1.108318", unlock_hold_s: float = 5.0):
         self.host = f"127.{random.randint(1, 254)}.{random.randint(1, 254)}.{random.randint(2, 254)}"
         self.process = subprocess.Popen(
-            [sys.executable, "-m", "lerobot_dexskills.robots.ur5_allegro.hardware.fakes.rtde_server", self.host,
-             "--version", version, "--q0", ",".join(map(str, q0))],
+            [sys.executable, str(Path(__file__).with_name("rtde_server.py")), self.host,
+             "--version", version, "--q0", ",".join(map(str, q0)),
+             "--unlock-hold-s", str(unlock_hold_s)],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)  # fmt: skip
         if self.process.stdout.readline().strip() != "ready":
             raise RuntimeError("the fake UR controller did not start")

@@ -1,5 +1,5 @@
 """A UR controller's RTDE v2 server and Dashboard server, in pure Python, for the real
-`ur_rtde` clients. Run it in its own process (`python -m ...fakes.rtde_server HOST`): the
+`ur_rtde` clients. Run it in its own process (`python rtde_server.py HOST`): the
 native clients hold the GIL while they wait for its answers.
 
 RTDE (port 30004): messages `size:u16 type:u8 payload`, big endian; handled: V (protocol
@@ -229,6 +229,7 @@ def main() -> None:
     parser.add_argument("--rtde-port", type=int, default=30004)
     parser.add_argument("--dashboard-port", type=int, default=29999)
     parser.add_argument("--version", default="5.11.1.108318", help="controller software version")
+    parser.add_argument("--unlock-hold-s", type=float, default=5.0, help="a protective stop stays locked this long")
     parser.add_argument("--q0", default="0,-1.571,1.571,-1.571,-1.571,0", help="initial joint angles (rad)")
     args = parser.parse_args()
     version = tuple(int(x) for x in args.version.split("."))
@@ -253,7 +254,7 @@ def main() -> None:
         elif words[0] in ("protective_stop", "emergency_stop"):
             with arm.lock:
                 arm.safety_mode = SAFETY_PROTECTIVE_STOP if words[0] == "protective_stop" else SAFETY_ROBOT_EMERGENCY_STOP
-                arm.unlock_allowed_at = time.monotonic() + 5.0
+                arm.unlock_allowed_at = time.monotonic() + args.unlock_hold_s
         elif words[0] == "drop":
             rtde.drop()
         elif words[0] == "log":
