@@ -1,6 +1,6 @@
 """Skill bank vs one monolithic MLP: held-out-demonstration action MSE per skill.
 
-    python benchmarks/bench_skill_bank.py --primitives OUT/converted/primitives [--epochs 60]
+    python benchmarks/bench_skill_bank.py --primitives OUT/converted/primitives [--epochs 60] [--bank-keys K1,K2]
 
 Every 5th demonstration of each skill (by episode order) is held out. Both models see the policy's
 skill-bank observation (`config.bank_keys`: for the release, `observation.state` and the kept
@@ -54,6 +54,7 @@ def main() -> None:
     parser.add_argument("--primitives", required=True, type=Path)
     parser.add_argument("--epochs", type=int, default=60)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--bank-keys", default=None, help="comma-separated skill-bank inputs (default: the policy's default)")
     args = parser.parse_args()
     torch.manual_seed(args.seed)
     data, skill, episode, released = load(args.primitives)
@@ -61,7 +62,7 @@ def main() -> None:
     for s in range(NUM_SKILLS):
         eps = np.unique(episode[skill == s])
         held_out |= np.isin(episode, eps[4::5])
-    cfg = DexSkillsConfig(device="cpu")
+    cfg = DexSkillsConfig(device="cpu", skill_bank_keys=tuple(args.bank_keys.split(",")) if args.bank_keys else None)
     cfg.input_features = {k: PolicyFeature(FeatureType.STATE, data[k].shape[1:]) for k in (STATE, HAPTIC_FEATURES)}
     cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, data["action"].shape[1:])}
     fit_rows = ~held_out & released

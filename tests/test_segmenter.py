@@ -1,4 +1,5 @@
-"""HapticSegmenter: shapes per variant, parameter groups, a tiny overfit, zero-variance inputs."""
+"""HapticSegmenter: shapes per variant, parameter groups, a tiny overfit. (Constant input dims:
+the policy's scale floor, `test_policy.py`.)"""
 
 from __future__ import annotations
 
@@ -15,8 +16,7 @@ SMALL = {"encoder_dims": (32, 16), "latent_dim": 16, "label_decoder_dims": (12, 
 @pytest.mark.parametrize(
     ("input_dim", "target_dim", "use_decoder"),
     [
-        (330, 330, True),  # DexSkills: features + state, next window
-        (330, 330, True),  # feature-recovery AE (same window): same dims
+        (330, 330, True),  # DexSkills (next window) and the feature-recovery AE (same window): same dims
         (330, 0, False),  # feature encoder + LD
         (81, 81, True),  # raw haptic data (state only)
         (249, 249, True),  # calculated features only
@@ -116,25 +116,6 @@ def test_two_stage_training_touches_only_its_group():
     F.cross_entropy(model(x).logits, labels).backward()
     opt.step()
     assert all(torch.equal(a, b) for a, b in zip(ae_before, model.autoencoder_parameters()))
-
-
-def test_no_nan_with_zero_variance_dims_after_normalisation():
-    """z-scoring with an epsilon floor on std (as the benchmark does) keeps constant dims finite."""
-    rng = np.random.default_rng(0)
-    train = rng.normal(size=(64, 10)).astype(np.float32)
-    train[:, [2, 7]] = 1.49  # constant in the training data (like state dim 12)
-    test = rng.normal(size=(8, 10)).astype(np.float32)
-    test[:, 2] = 1.52  # a new session shifts the "constant" dim a little
-    mean, std = train.mean(0), np.maximum(train.std(0), 1e-3)
-    z_train, z_test = (train - mean) / std, (test - mean) / std
-    assert np.allclose(z_train[:, [2, 7]], 0, atol=1e-3)
-    model = HapticSegmenter(10, 10, 4, **SMALL)
-    out = model(torch.from_numpy(z_test))
-    loss = F.mse_loss(model(torch.from_numpy(z_train)).reconstruction, torch.from_numpy(z_train))
-    loss.backward()
-    for t in (out.latent, out.logits, out.reconstruction, out.label_features):
-        assert torch.isfinite(t).all()
-    assert all(torch.isfinite(p.grad).all() for p in model.parameters() if p.grad is not None)
 
 
 def _recipe_module():

@@ -104,7 +104,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         self.config = config
         kept = [d for d in range(FEATURE_DIM) if d not in set(config.excluded_feature_dims)]
         self.register_buffer("feature_dims", torch.tensor(kept, dtype=torch.long), persistent=False)
-        widths = {HAPTIC_FEATURES: len(kept), STATE: config.input_features[STATE].shape[0]}
+        widths = {k: ft.shape[0] for k, ft in config.input_features.items()} | {HAPTIC_FEATURES: len(kept)}
         frame_dim = sum(widths[k] for k in config.segmenter_keys)
         self.frame_dim = frame_dim
         target = config.decoder_target
@@ -121,7 +121,6 @@ class DexSkillsPolicy(PreTrainedPolicy):
             use_decoder=target is not None,
             autoencoder_dropout=config.pretrain_dropout if config.variant == "pretrained_ae" else None,
         )
-        widths = {**{k: ft.shape[0] for k, ft in config.input_features.items()}, **widths}
         self.bank_in = sum(widths[k] for k in config.bank_keys)
         self.action_dim = config.output_features["action"].shape[0]
         self.skill_bank = SkillBank(NUM_SKILLS, self.bank_in, config.skill_bank_hidden_dims, self.action_dim)

@@ -68,8 +68,8 @@ class ScaleFloorProbe(ProcessorStep):
     def __call__(self, transition: EnvTransition) -> EnvTransition:
         out = transition.copy()
         for (where, key), x in _guarded(transition, self.keys).items():
-            probe = torch.stack([torch.zeros_like(x[0]), torch.ones_like(x[0])])
-            _put(out, where, key, torch.cat([x, probe]))
+            probe = torch.tensor([0.0, 1.0], dtype=x.dtype, device=x.device).view(PROBE_ROWS, *[1] * (x.ndim - 1))
+            _put(out, where, key, torch.cat([x, probe.expand(PROBE_ROWS, *x.shape[1:])]))
         return out
 
     def get_config(self) -> dict[str, Any]:
@@ -97,11 +97,12 @@ class ScaleFloorStep(ProcessorStep):
             gain = y1 - y0  # 1 / std normalising, std unnormalising (+ eps, per dim)
             if self.inverse:  # y = std * n + mean: the policy's n was in raw units minus the mean
                 small = (gain.abs() < self.floor) & (gain != 0)  # std 0: the dim never moved, keep the mean
-                fixed = (y - y0) / torch.where(small, gain, torch.ones_like(gain)) + y0
             else:  # y = (x - mean) / std: give back x - mean
                 small = gain.abs() > 1 / self.floor
-                fixed = y / torch.where(small, gain, torch.ones_like(gain))
-            _put(out, where, key, torch.where(small, fixed, y))
+            if bool(small.any()):
+                scale = torch.where(small, gain, torch.ones_like(gain))
+                y = torch.where(small, (y - y0) / scale + y0 if self.inverse else y / scale, y)
+            _put(out, where, key, y)
         return out
 
     def get_config(self) -> dict[str, Any]:
