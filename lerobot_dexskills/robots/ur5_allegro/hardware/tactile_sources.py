@@ -16,6 +16,7 @@ release's tactile scale is `tactile.TactileFilter`, the simulator's.
 from __future__ import annotations
 
 import abc
+import contextlib
 import dataclasses
 import json
 import logging
@@ -168,11 +169,12 @@ class XelaWebsocketSource(_ThreadedSource):
         super().__init__(timeout_s)
         self.url, self.sensor_ids = url, tuple(sensor_ids)
         self._ws = None
+        self._stack = contextlib.ExitStack()
 
     def _open(self) -> None:
         from websockets.sync.client import connect
 
-        self._ws = connect(self.url, open_timeout=2.0)
+        self._ws = self._stack.enter_context(connect(self.url, open_timeout=2.0))
 
     def _next(self) -> np.ndarray | None:
         try:
@@ -181,8 +183,7 @@ class XelaWebsocketSource(_ThreadedSource):
             return None
 
     def _close(self) -> None:
-        if self._ws is not None:
-            self._ws.close()
+        self._stack.close()
 
 
 def parse_serial_line(line: bytes) -> np.ndarray | None:

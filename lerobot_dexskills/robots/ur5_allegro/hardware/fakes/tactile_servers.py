@@ -34,6 +34,7 @@ class FakeXelaServer:
         self.forces = np.zeros((4, 3))
         self.hz, self.calibrated, self.sensor_ids = hz, calibrated, sensor_ids
         self.paused = False
+        self._closed = False
         self._clients: list = []
         self._server = serve(self._handler, host, 0)
         self.url = f"ws://{host}:{self._server.socket.getsockname()[1]}"
@@ -43,7 +44,7 @@ class FakeXelaServer:
         self._clients.append(ws)
         period, next_t = 1.0 / self.hz, time.monotonic()
         try:
-            while True:
+            while not self._closed:
                 if not self.paused:
                     ws.send(xela_frame(self.forces, self.sensor_ids, self.calibrated))
                 next_t += period
@@ -56,6 +57,7 @@ class FakeXelaServer:
             ws.close()
 
     def close(self) -> None:
+        self._closed = True
         self.drop()
         self._server.shutdown()
 
