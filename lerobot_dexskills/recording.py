@@ -157,12 +157,12 @@ def record(tasks: list[str], episodes: int, seed: int, output: Path | str, *, ov
            held_out: range | None = None, repo_id: str = "local/dexskills_sim", progress: bool = True) -> RecordingResult:
     """Record `episodes` attempts of each task into the dataset root `output` (module docstring)."""
     seeds = check_seeds(seed, episodes, held_out)
-    with _quiet_robot():
+    with quiet_robot():
         return _record(tasks, seeds, output, overwrite, held_out, repo_id, progress)
 
 
 @contextlib.contextmanager
-def _quiet_robot() -> Iterator[None]:
+def quiet_robot() -> Iterator[None]:
     """The robot logs every safety intervention (a warning per step while the expert presses);
     during a recording the sent action, which is what is recorded, already shows them."""
     logger = logging.getLogger(ur5_allegro.__name__)

@@ -170,12 +170,35 @@ def segment_dataset(policy_path: str | Path, dataset_root: str | Path, episodes:
 
 
 def predictions_frame(preds: list[EpisodePrediction]) -> pd.DataFrame:
-    """One row per frame: episode, frame_index, skill_true, skill_pred, prob (20 floats, unsmoothed)."""
+    """One row per frame: episode (key), episode_index, frame_index, skill_true, skill_pred, prob (20 floats, unsmoothed)."""
     return pd.concat([
-        pd.DataFrame({"episode": p.key, "frame_index": np.arange(len(p.skill_true)), "skill_true": p.skill_true,
-                      "skill_pred": p.skill_pred, "prob": list(p.probs.astype(np.float32))})
+        pd.DataFrame({"episode": p.key, "episode_index": p.episode_index, "frame_index": np.arange(len(p.skill_true)),
+                      "skill_true": p.skill_true, "skill_pred": p.skill_pred, "prob": list(p.probs.astype(np.float32))})
         for p in preds
     ], ignore_index=True)
+
+
+MIN_PLAN_SEGMENT_S = 0.5  # predicted segments shorter than this are not steps of a plan
+
+
+def plan_from_labels(labels: np.ndarray, *, fps: float = 20.0, min_segment_s: float = MIN_PLAN_SEGMENT_S) -> list[int]:
+    """The skill sequence of a segmented demonstration, as a plan: the runs of equal labels, with
+    runs shorter than `min_segment_s` dropped (a flicker between two segments is not a skill the
+    robot should execute) and neighbours that become equal merged. If every run is short, the
+    longest is kept."""
+    labels = np.asarray(labels)
+    if labels.ndim != 1 or not len(labels):
+        raise ValueError(f"labels must be a non-empty 1-D array, got shape {labels.shape}")
+    change = np.flatnonzero(np.diff(labels)) + 1
+    starts, ends = np.r_[0, change], np.r_[change, len(labels)]
+    keep = (ends - starts) >= min_segment_s * fps
+    if not keep.any():
+        keep[int(np.argmax(ends - starts))] = True
+    plan: list[int] = []
+    for s in labels[starts[keep]]:
+        if not plan or plan[-1] != int(s):
+            plan.append(int(s))
+    return plan
 
 
 def write_segmentation(preds: list[EpisodePrediction], output: str | Path, *, fps: float) -> Path:

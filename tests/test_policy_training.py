@@ -82,7 +82,7 @@ def test_segment_and_evaluate_write_predictions_pictures_and_metrics(trained, co
     lh = converted.output / "long_horizon"
     assert main(["segment", "--policy", str(ckpt), "--dataset", str(lh), "--episodes", "LH_4,LH_9", "--output", str(tmp_path / "seg")]) == 0
     df = pd.read_parquet(tmp_path / "seg" / "predictions.parquet")
-    assert list(df.columns) == ["episode", "frame_index", "skill_true", "skill_pred", "prob"]
+    assert list(df.columns) == ["episode", "episode_index", "frame_index", "skill_true", "skill_pred", "prob"]
     assert set(df["episode"]) == {"LH_4", "LH_9"} and len(df) == 378 + 221
     assert len(df["prob"].iloc[0]) == 20 and abs(sum(df["prob"].iloc[0]) - 1) < 1e-4
     assert (df["skill_true"] >= -1).all() and df["skill_pred"].between(0, 19).all()
@@ -150,5 +150,11 @@ def test_reproduce_table_quick(converted, tmp_path):
         metrics = json.loads((tmp_path / method / "metrics.json").read_text())
         assert set(metrics["per_episode"]) == set(converted.recordings) and metrics["pooled_test_recordings"]
         assert len(pd.read_parquet(tmp_path / method / "predictions.parquet")) == 3490
+    from lerobot_dexskills.evaluation.paper import TABLE_III
+
     table = (tmp_path / "table.md").read_text()
-    assert "Feature Encoder + LD" in table and "| accuracy | 0.83 / " in table
+    measured = {m: json.loads((tmp_path / m / "metrics.json").read_text()) for m in ("feature_encoder", "raw_haptic")}
+    row = next(line for line in table.splitlines() if line.startswith("| accuracy |"))
+    assert "Feature Encoder + LD" in table and row == "| accuracy | " + " | ".join(  # paper / all / test, as measured
+        f"{paper:.2f} / {m['pooled']['accuracy']:.2f} / {m['pooled_test_recordings']['accuracy']:.2f}"
+        for paper, m in zip((TABLE_III[k][0] for k in measured), measured.values())) + " |"

@@ -32,7 +32,7 @@ def _register_gym_ids() -> None:
     for task in TASKS:
         env_id = f"gym_dexskills_sim/{task}"
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=ENTRY_POINT, kwargs={"task": task}, max_episode_steps=200)
+            gym.register(id=env_id, entry_point=ENTRY_POINT, kwargs={"task": task}, max_episode_steps=TASKS[task].episode_length)
 
 
 @EnvConfig.register_subclass("dexskills_sim")
@@ -44,8 +44,9 @@ class DexSkillsSimEnvConfig(EnvConfig):
     task: str | None = "lift_with_grasp"
     # Control rate (Hz): the release's 20 Hz.
     fps: int = FPS
-    # Episode length in control steps (10 s at 20 Hz); eval reads it as `_max_episode_steps`.
-    episode_length: int = 200
+    # Episode length in control steps, for every task; None: each task's own (1.5 x its expert's
+    # longest episode, `envs.tasks`). Eval reads it as `_max_episode_steps`.
+    episode_length: int | None = None
     # LeRobot's eval always renders: "rgb_array" (needs MUJOCO_GL=egl headless).
     render_mode: str = "rgb_array"
     # Size of rendered video frames (pixels).
@@ -76,7 +77,7 @@ class DexSkillsSimEnvConfig(EnvConfig):
             raise ValueError(f"unknown dexskills_sim task(s) {unknown or self.task!r}; available: {sorted(TASKS)}")
         if self.fps != FPS:
             raise ValueError(f"dexskills_sim runs at the release's {FPS} Hz, got fps={self.fps}")
-        if self.episode_length < 1:
+        if self.episode_length is not None and self.episode_length < 1:
             raise ValueError(f"dexskills_sim episode_length must be >= 1, got {self.episode_length}")
         if self.render_mode != "rgb_array":
             raise ValueError(f"dexskills_sim render_mode must be 'rgb_array', got {self.render_mode!r}")
@@ -91,8 +92,11 @@ class DexSkillsSimEnvConfig(EnvConfig):
             "render_mode": self.render_mode,
             "observation_width": self.observation_width,
             "observation_height": self.observation_height,
-            "max_episode_steps": self.episode_length,
         }
+
+    def max_episode_steps(self, task: str) -> int:
+        """The episode length of `task`: `episode_length` if set, else the task's own."""
+        return self.episode_length or TASKS[task].episode_length
 
     def create_envs(self, n_envs: int, use_async_envs: bool = False) -> dict[str, dict[int, gym.vector.VectorEnv]]:
         """One vector env per task: `{task: {0: VectorEnv}}`."""
@@ -101,7 +105,8 @@ class DexSkillsSimEnvConfig(EnvConfig):
         envs = {}
         for task in self.tasks:
             make = lambda task=task: gym.make(  # noqa: E731
-                f"gym_dexskills_sim/{task}", disable_env_checker=self.disable_env_checker, **self.gym_kwargs
+                f"gym_dexskills_sim/{task}", disable_env_checker=self.disable_env_checker,
+                max_episode_steps=self.max_episode_steps(task), **self.gym_kwargs,
             )
             envs[task] = {0: env_cls([make] * n_envs, autoreset_mode=gym.vector.AutoresetMode.SAME_STEP, **kwargs)}
         return envs

@@ -1,0 +1,188 @@
+"""One-shot imitation in simulation, end to end: record -> train -> segment -> execute.
+
+    python examples/closed_loop.py --output DIR [--quick] [--eval-seed-start S] [--episodes N]
+
+1. `dexskills record --tasks skills`: scripted demonstrations of every primitive skill the
+   simulator has (seeds 0..N-1), one LeRobot dataset: DIR/sim/primitives.
+2. `dexskills train` (LeRobot's training loop) on it: the segmenter as for the release, the skill
+   bank acting with the robot's 18-d action: DIR/train/checkpoints/last/pretrained_model.
+3. One demonstration of each long-horizon task the simulator has (seeds from DEMO_SEED, never
+   used for training), segmented by `dexskills segment`: a plan per task (DIR/plans.json), scored
+   against the demonstration's ground truth (DIR/segmentation).
+4. Execution in LeRobot's evaluation loop (`eval_policy_all`, rendering off) on seeds from S,
+   disjoint from every recording seed: (a) oracle plan + oracle transitions, (b) oracle plan +
+   automatic transitions, (c) segmented plan + automatic transitions, (d) each skill alone, beside
+   the scripted expert on the same seeds. LeRobot's eval_info.json and a per-skill skills.json
+   per run under DIR/eval/<method>.
+
+Writes DIR/results.json, DIR/table.md and DIR/success.png. Long-horizon methods are reported for
+the long-horizon tasks the simulator has; with none, only (d) runs and the table says so.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import time
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+
+from lerobot_dexskills.cli import main as dexskills
+from lerobot_dexskills.envs.tasks import make_task
+from lerobot_dexskills.evaluation.sim_eval import evaluate_in_sim
+from lerobot_dexskills.recording import record, record_episode, resolve_tasks, task_groups
+from lerobot_dexskills.segmentation import plan_from_labels
+from lerobot_dexskills.skills import SKILLS
+from lerobot_dexskills.training import recommended_train_args
+
+TRAIN_SEED = 0  # recording seeds of the primitives: TRAIN_SEED .. TRAIN_SEED + N - 1
+DEMO_SEED = 100_000  # the one demonstration per long-horizon task
+EVAL_SEED = 200_000  # evaluation seeds start here by default
+METHODS = {  # name -> (plans, transition)
+    "oracle_plan_oracle_transitions": ("oracle", "oracle"),
+    "oracle_plan_auto": ("oracle", "auto"),
+    "segmented_plan_auto": ("segmented", "auto"),
+}
+
+
+def step(*argv: str) -> None:
+    if rc := dexskills(list(argv)):
+        raise SystemExit(rc)
+
+
+def expert_success(tasks: list[str], seeds: range) -> dict[str, float]:
+    """The scripted expert's success per task on `seeds` (fresh resets, same as the policy's)."""
+    from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
+
+    rates = {}
+    for task in tasks:
+        env = DexSkillsSimEnv(task, render_mode=None)
+        try:
+            rates[task] = float(np.mean([record_episode(env, task, s) is not None for s in seeds]))
+        finally:
+            env.close()
+    return rates
+
+
+def segmented_plans(predictions: Path, dataset: Path) -> dict[str, list[str]]:
+    """Each demonstration's plan (`plan_from_labels` of its predicted skills), keyed by its task
+    description (the episode's `task` in the dataset), as `--policy.plans` reads them."""
+    preds = pd.read_parquet(predictions)
+    episodes = pd.concat([pd.read_parquet(p) for p in sorted((dataset / "meta" / "episodes").glob("*/*.parquet"))])
+    task_of = {int(e): list(t)[0] for e, t in zip(episodes["episode_index"], episodes["tasks"])}
+    return {task_of[int(ep)]: [SKILLS[i].name for i in plan_from_labels(group["skill_pred"].to_numpy())]
+            for ep, group in preds.groupby("episode_index")}
+
+
+def write_plans(path: Path, plans: dict[str, list[str]]) -> Path:
+    """A `--policy.plans` file: {env task description: comma-separated skill plan}."""
+    path.write_text(json.dumps({k: ",".join(v) for k, v in plans.items()}, indent=2))
+    return path
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--output", required=True, help="where everything is written")
+    parser.add_argument("--quick", action="store_true", help="few demonstrations, epochs and evaluation episodes (minutes)")
+    parser.add_argument("--eval-seed-start", type=int, default=EVAL_SEED, help="first evaluation seed")
+    parser.add_argument("--episodes", type=int, help="demonstrations per skill (default 40, quick 10)")
+    parser.add_argument("--eval-episodes", type=int, help="evaluation episodes per task and method (default 20, quick 5)")
+    parser.add_argument("--epochs", type=int, help="training passes over the primitives (default 30, quick 8)")
+    args = parser.parse_args()
+    out = Path(args.output)
+    n_demos = args.episodes or (10 if args.quick else 40)
+    n_eval = args.eval_episodes or (5 if args.quick else 20)
+    epochs = args.epochs or (8 if args.quick else 30)
+    eval_seeds = range(args.eval_seed_start, args.eval_seed_start + n_eval)
+    held_out = range(min(DEMO_SEED, eval_seeds.start), max(DEMO_SEED + 1, eval_seeds.stop))
+    if eval_seeds.start < TRAIN_SEED + n_demos:
+        raise SystemExit(f"--eval-seed-start {eval_seeds.start} overlaps the recording seeds {TRAIN_SEED}..{TRAIN_SEED + n_demos - 1}")
+    skills, long_horizon = task_groups()["skills"], task_groups()["long_horizon"]
+    timings = {}
+
+    t = time.perf_counter()
+    primitives = out / "sim" / "primitives"
+    result = record(resolve_tasks("skills"), n_demos, TRAIN_SEED, primitives, overwrite=True, held_out=held_out)
+    timings["record"] = time.perf_counter() - t
+    t = time.perf_counter()
+    train_dir = out / "train"
+    shutil.rmtree(train_dir, ignore_errors=True)
+    step("train", *recommended_train_args(primitives, train_dir, num_frames=result.frames, epochs=epochs,
+                                          extra=("--dataset.repo_id=local/dexskills_sim",)))
+    timings["train"] = time.perf_counter() - t
+    ckpt = train_dir / "checkpoints" / "last" / "pretrained_model"
+
+    results: dict = {"methods": {}, "per_skill": {}, "segmentation": None, "seeds": {
+        "train": [TRAIN_SEED, TRAIN_SEED + n_demos], "demonstration": DEMO_SEED, "eval": [eval_seeds.start, eval_seeds.stop]}}
+    if long_horizon:
+        t = time.perf_counter()
+        demos = out / "sim" / "demonstrations"
+        record(long_horizon, 1, DEMO_SEED, demos, overwrite=True, held_out=eval_seeds)
+        seg = out / "segmentation"
+        step("segment", "--policy", str(ckpt), "--dataset", str(demos), "--output", str(seg))
+        step("evaluate", "--policy", str(ckpt), "--dataset", str(demos), "--output", str(seg))
+        results["segmentation"] = {k: json.loads((seg / "metrics.json").read_text())["pooled"][k]
+                                   for k in ("accuracy", "mean_iou", "edit", "f1@50")}
+        segmented = segmented_plans(seg / "predictions.parquet", demos)
+        oracle = {make_task(t_).description: list(make_task(t_).skills) for t_ in long_horizon}
+        plan_files = {"oracle": write_plans(out / "oracle_plans.json", oracle), "segmented": write_plans(out / "plans.json", segmented)}
+        timings["demonstrate + segment"] = time.perf_counter() - t
+        for name, (plans, transition) in METHODS.items():
+            t = time.perf_counter()
+            res = evaluate_in_sim(ckpt, long_horizon, n_episodes=n_eval, start_seed=eval_seeds.start, output=out / "eval" / name,
+                                  policy_overrides={"mode": "plan", "transition": transition, "plans": str(plan_files[plans])})
+            results["methods"][name] = {"per_task": res["per_task"], "mean": res["mean"]}
+            timings[name] = time.perf_counter() - t
+
+    t = time.perf_counter()
+    bank = evaluate_in_sim(ckpt, skills, n_episodes=n_eval, start_seed=eval_seeds.start, output=out / "eval" / "skills_alone",
+                           policy_overrides={"mode": "plan", "transition": "auto"})
+    results["per_skill"] = {"bank": bank["per_task"], "expert": expert_success(skills, eval_seeds)}
+    timings["skills alone (bank + expert)"] = time.perf_counter() - t
+    results["timings_s"] = timings
+    (out / "results.json").write_text(json.dumps(results, indent=2))
+    write_report(out, results)
+    print((out / "table.md").read_text())
+
+
+def write_report(out: Path, results: dict) -> None:
+    """DIR/table.md and DIR/success.png from results.json's content."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+
+    lines = ["| skill | skill bank | scripted expert |", "|---|---|---|"]
+    bank, expert = results["per_skill"]["bank"], results["per_skill"]["expert"]
+    lines += [f"| {s} | {bank[s]:.2f} | {expert[s]:.2f} |" for s in bank]
+    lines.append(f"| mean | {np.mean(list(bank.values())):.2f} | {np.mean(list(expert.values())):.2f} |")
+    if results["methods"]:
+        tasks = list(next(iter(results["methods"].values()))["per_task"])
+        lines += ["", "| method | " + " | ".join(tasks) + " | mean |", "|---" * (len(tasks) + 2) + "|"]
+        lines += [f"| {m} | " + " | ".join(f"{r['per_task'][t]:.2f}" for t in tasks) + f" | {r['mean']:.2f} |"
+                  for m, r in results["methods"].items()]
+        seg = results["segmentation"]
+        lines += ["", f"Segmentation of the one-shot demonstrations: accuracy {seg['accuracy']:.3f}, mean IoU "
+                  f"{seg['mean_iou']:.3f}, edit {seg['edit']:.1f}, F1@50 {seg['f1@50']:.3f}"]
+    else:
+        lines += ["", "No long-horizon task exists in the simulator yet: methods (a)-(c) did not run."]
+    (out / "table.md").write_text("\n".join(lines) + "\n")
+
+    fig = Figure(figsize=(max(6, 0.6 * len(bank)), 3.2))
+    ax = fig.add_subplot()
+    x = np.arange(len(bank))
+    ax.bar(x - 0.2, list(bank.values()), 0.4, label="skill bank")
+    ax.bar(x + 0.2, [expert[s] for s in bank], 0.4, label="scripted expert")
+    ax.set_xticks(x, list(bank), rotation=30, ha="right")
+    ax.set_ylim(0, 1.05)
+    ax.set_ylabel("success rate")
+    ax.legend(loc="lower right")
+    fig.tight_layout()
+    fig.savefig(out / "success.png", dpi=110)
+
+
+if __name__ == "__main__":
+    main()

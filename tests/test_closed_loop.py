@@ -1,0 +1,96 @@
+"""The closed loop in miniature: record 2 skills, train through the real `lerobot-train`, execute
+in LeRobot's evaluation loop; success comes from the env and the per-skill file agrees with it."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
+from lerobot_dexskills.envs.tasks import make_task
+from lerobot_dexskills.evaluation.sim_eval import _episode_end, _episode_trace, evaluate_in_sim
+from lerobot_dexskills.recording import record, record_episode
+from lerobot_dexskills.segmentation import plan_from_labels
+from lerobot_dexskills.skills import skill
+
+SKILLS = ["reach", "grasp"]
+TINY = ["--policy.encoder_dims=[32,32]", "--policy.latent_dim=16", "--policy.label_decoder_dims=[16]", "--policy.skill_bank_hidden_dims=[32]"]
+
+
+@pytest.fixture(scope="module")
+def checkpoint(tmp_path_factory) -> Path:
+    base = tmp_path_factory.mktemp("closed_loop")
+    record(SKILLS, 2, 0, base / "demos", progress=False)
+    run = subprocess.run(
+        [str(Path(sys.executable).parent / "lerobot-train"), "--policy.type=dexskills", "--policy.device=cpu",
+         "--policy.push_to_hub=false", "--dataset.repo_id=local/dexskills_sim", f"--dataset.root={base / 'demos'}",
+         f"--output_dir={base / 'train'}", "--steps=3", "--batch_size=16", "--num_workers=0", "--save_freq=3",
+         "--wandb.enable=false", *TINY],
+        capture_output=True, text=True, timeout=600, env={**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"},
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr[-3000:]
+    return base / "train" / "checkpoints" / "last" / "pretrained_model"
+
+
+def test_success_comes_from_the_env():
+    """Doing nothing never succeeds; the scripted expert does, on the same fresh seeds."""
+    for task in SKILLS:
+        env = DexSkillsSimEnv(task, render_mode=None)
+        try:
+            for seed in (300, 301):
+                env.reset(seed=seed)
+                success = False
+                for _ in range(env._task.episode_length):
+                    _, _, terminated, _, info = env.step(np.zeros(env.action_space.shape, dtype=np.float32))
+                    success |= bool(info["is_success"])
+                assert not success, (task, seed)
+            assert sum(record_episode(env, task, s) is not None for s in (300, 301)) > 0, task
+        finally:
+            env.close()
+
+
+def test_lerobot_eval_loop_and_the_per_skill_file_agree(checkpoint, tmp_path):
+    out = tmp_path / "eval"
+    res = evaluate_in_sim(checkpoint, SKILLS, n_episodes=3, start_seed=400, output=out, batch_size=2,
+                          policy_overrides={"mode": "plan", "transition": "auto"})
+    info = json.loads((out / "eval_info.json").read_text())
+    trace = json.loads((out / "skills.json").read_text())["episodes"]
+    assert [t["task_group"] for t in info["per_task"]] == SKILLS and len(trace) == 6
+    for task_info in info["per_task"]:
+        task = task_info["task_group"]
+        mine = [e for e in trace if e["task"] == task]
+        assert [e["success"] for e in mine] == [bool(s) for s in task_info["metrics"]["successes"]]
+        assert [e["seed"] for e in mine] == [400, 401, 402]
+        assert res["per_task"][task] == pytest.approx(np.mean(task_info["metrics"]["successes"]))
+        for e in mine:
+            assert e["skills"][0]["skill"] == task and e["skills"][0]["entered_step"] == 0
+            assert (e["failed_skill"] is None) == e["success"]
+            assert 1 <= e["steps"] <= make_task(task).episode_length
+    assert info["overall"]["n_episodes"] == 6
+
+
+def test_episode_trace_rules():
+    plan = [skill("reach").index, skill("grasp").index]
+    r, g = plan
+    # 6 steps of reach, then grasp; the env counts reach done at step 4, grasp never seen (success at the end)
+    skills = np.array([r] * 6 + [g] * 4 + [r] * 3)
+    done = np.array([0] * 4 + [1] * 6 + [0] * 3)
+    start = np.array([[0.0]] * 10 + [[1.0]] * 3)  # a new episode (autoreset) from step 10
+    trace = _episode_trace("task", 7, plan, skills, done, np.zeros(13, bool), start, True, fps=20)
+    assert trace.steps == _episode_end(start) == 10 and trace.success and trace.failed_skill is None
+    assert [(s.entered_step, s.goal_step, s.early, s.late) for s in trace.skills] == [(0, 4, False, False), (6, 10, False, False)]
+    early = _episode_trace("task", 7, plan, np.array([r] * 2 + [g] * 8), np.zeros(10), np.zeros(10, bool), np.zeros((10, 1)), False, 20)
+    assert early.skills[0].early and early.failed_skill == "reach" and not early.success
+
+
+def test_plan_from_labels_drops_short_flickers():
+    assert plan_from_labels(np.array([0] * 20 + [3] * 4 + [0] * 20 + [1] * 30)) == [0, 1]
+    assert plan_from_labels(np.array([2] * 5 + [4] * 3)) == [2]
+    with pytest.raises(ValueError, match="non-empty"):
+        plan_from_labels(np.array([], dtype=int))
