@@ -108,6 +108,18 @@ def _annotate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _ur_recover(args: argparse.Namespace) -> int:
+    from lerobot_dexskills.robots.ur5_allegro.hardware.arm_rtde import ur_rtde_factories
+    from lerobot_dexskills.robots.ur5_allegro.hardware.recover import recover
+
+    factories = ur_rtde_factories()
+    for step in recover(args.host, factories["dashboard"], lambda host: factories["control"](host, -1.0),
+                        hold_s=args.hold_s):  # fmt: skip
+        print(step)
+    print(f"{args.host}: recovered; reconnect the robot")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="dexskills", description="DexSkills for LeRobot: datasets, training helpers, segmentation.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -176,6 +188,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output", required=True, help="the annotated copy's folder (must not exist, or --overwrite)")
     p.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it is a previous output")
     p.set_defaults(func=_annotate)
+
+    p = sub.add_parser("ur-recover", help="bring the UR5 out of a protective stop (explicit, never automatic)",
+                       description="Over the Dashboard server: refuse an emergency stop (release the button first), "
+                       "close the safety popup, unlock the protective stop once it is --hold-s old, then re-upload "
+                       "the RTDE control script. Clear the cause of the stop first.")
+    p.add_argument("--host", required=True, help="the UR controller's IP address (the robot's ur5_host)")
+    p.add_argument("--hold-s", type=float, default=5.0, help="wait before unlocking (the controller refuses under 5 s)")
+    p.set_defaults(func=_ur_recover)
     return parser
 
 

@@ -135,3 +135,13 @@ def test_no_controller_is_one_clear_error():
     arm = UR5Arm("127.0.0.254", **ur_rtde_factories())
     with pytest.raises(HardwareFault, match="Dashboard server"):
         arm.connect()
+
+
+def test_ur_recover_command_reports_one_error_line(controller, capsys):
+    from lerobot_dexskills.cli import main
+
+    controller.send("emergency_stop")
+    time.sleep(0.05)
+    assert main(["ur-recover", "--host", controller.host, "--hold-s", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "release the emergency stop button" in err[0]
