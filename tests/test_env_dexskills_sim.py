@@ -49,7 +49,7 @@ def lift_env(make_task_env):
 @pytest.mark.parametrize("task", ["grasp", "lift_with_grasp"])
 def test_scripted_grasp_succeeds_on_nine_of_ten_seeds(make_task_env, task):
     env = make_task_env(task)
-    successes = [run(env, scripted(task), steps=40, seed=seed) for seed in range(10)]
+    successes = [run(env, scripted(task), steps=env._task.episode_length, seed=seed) for seed in range(10)]
     assert sum(successes) >= 9, successes
 
 

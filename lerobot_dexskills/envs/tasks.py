@@ -8,9 +8,11 @@ success on the object or the hand only, never on time or on the expert's progres
 - Grasp: at least 3 fingertips on the package and the package raised 1 cm (it follows the hand).
 - Lift with Grasp: the package raised at least 5 cm with at least 3 fingertips on it, held
   so for 1 s (20 consecutive steps).
-- Wipe Forth: the sponge wipes the table under the hand: pushed at least 8 cm along +x
-  while fingertips press on it, resting on the table and tilted less than 15 degrees
-  throughout (the count restarts when it tips or loses the hand).
+- Wipe Forth: the sponge wipes the table under the hand (as in the paper's Task A, where
+  the sponge on the table is touched, wiped back and forth, then grasped): pushed at
+  least 8 cm along +x while at least 2 fingertips press on it, resting on the table and
+  tilted less than 15 degrees throughout (the count restarts when it tips or loses the
+  fingers).
 - Pour: at least half of the spheres inside the bowl and the bottle held by at least 3
   fingertips. It starts with the bottle in the hand, reached at reset by running the side
   grasp expert on the bottle standing on the table (those steps are not part of the episode).
@@ -18,7 +20,8 @@ success on the object or the hand only, never on time or on the expert's progres
 A starting condition that needs a skill done first is reached by running that skill's
 expert through the robot (`DexSkillsSimEnv.run_expert`); only the robot is ever placed
 directly, at poses without contact. Each task's `episode_length` is 1.5 x its expert's
-longest episode over 50 seeds (`benchmarks/bench_sim_skills.py` prints the durations).
+longest run to success over seeds 0-49 (`benchmarks/bench_sim_skills.py --start 0`
+prints it).
 `is_success` is called once per env step (and at reset): tasks that need a duration or a
 distance accumulate it there.
 """
@@ -46,6 +49,7 @@ HOLD_STEPS = 20  # 1 s at 20 Hz: how long Lift with Grasp must hold the object u
 GRASP_CONTACTS = 3  # fingertips on an object for it to count as held
 MAX_TILT = np.deg2rad(15.0)  # the sponge must stay flatter than this while wiping
 WIPE_DISTANCE = 0.08  # sponge travel along +x a wipe needs (m)
+WIPE_CONTACTS = 2  # fingertips that must press on the sponge while it travels
 
 
 class Task(abc.ABC):
@@ -86,7 +90,7 @@ class Task(abc.ABC):
 
 
 class Reach(Task):
-    name, object_name, episode_length = "reach", SPONGE.name, 21
+    name, object_name, episode_length = "reach", SPONGE.name, 12  # expert: at most 8 steps
 
     def is_success(self, env: DexSkillsSimEnv) -> bool:
         goal = scripted.pregrasp_flange_pos(env.object_pos(self.object_name))
@@ -96,7 +100,7 @@ class Reach(Task):
 class Grasp(Task):
     """Starts at the pre-grasp pose (after Reach)."""
 
-    name, object_name, episode_length = "grasp", PACKAGE.name, 30
+    name, object_name, episode_length = "grasp", PACKAGE.name, 27  # expert: 18
 
     def reset(self, env: DexSkillsSimEnv, rng: np.random.Generator) -> None:
         super().reset(env, rng)
@@ -113,7 +117,7 @@ class Grasp(Task):
 class LiftWithGrasp(Grasp):
     """Same start as Grasp (the grasp is part of the episode)."""
 
-    name, episode_length = "lift_with_grasp", 66
+    name, episode_length = "lift_with_grasp", 62  # expert: 41
 
     def reset(self, env: DexSkillsSimEnv, rng: np.random.Generator) -> None:
         super().reset(env, rng)
@@ -128,7 +132,7 @@ class LiftWithGrasp(Grasp):
 class WipeForth(Task):
     """Starts with the straight fingers 5 mm above the sponge top (after PreTouch)."""
 
-    name, object_name, episode_length = "wipe_forth", SPONGE.name, 60
+    name, object_name, episode_length = "wipe_forth", SPONGE.name, 53  # expert: at most 35
 
     def reset(self, env: DexSkillsSimEnv, rng: np.random.Generator) -> None:
         super().reset(env, rng)
@@ -143,7 +147,8 @@ class WipeForth(Task):
 
     def is_success(self, env: DexSkillsSimEnv) -> bool:
         x = float(env.object_pos(self.object_name)[0])
-        wiping = env.touching(self.object_name) and self.tilt(env) < MAX_TILT and abs(self.raised(env)) < 0.005
+        on = env.fingertips_on(self.object_name) >= WIPE_CONTACTS
+        wiping = on and self.tilt(env) < MAX_TILT and abs(self.raised(env)) < 0.005
         if not wiping:
             self.travel, self._last_x = 0.0, None
             return False
@@ -156,7 +161,7 @@ class WipeForth(Task):
 class Pour(Task):
     """Starts with the bottle lifted in a side grasp, reached by the side grasp expert."""
 
-    name, object_name, episode_length = "pour", BOTTLE.name, 60
+    name, object_name, episode_length = "pour", BOTTLE.name, 99  # expert: at most 66
     PREPARE_STEPS = 80  # budget of the grasp run at reset (it takes about 40)
 
     def reset(self, env: DexSkillsSimEnv, rng: np.random.Generator) -> None:

@@ -109,7 +109,7 @@ def _set_bits(geom: mujoco.MjsGeom, bits: tuple[int, int]) -> None:
 # (geom priority), stiff so nothing sinks into them, and less grippy than the fingertip
 # pads so that fingers pressing on an object drag it along the table.
 SURFACE_FRICTION = (0.5, 0.01, 0.001)
-SURFACE_SOLREF = (0.01, 1.0)
+SURFACE_SOLREF = (0.02, 1.0)
 SURFACE_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
 
 
@@ -264,15 +264,17 @@ def _add_world(spec: mujoco.MjSpec) -> None:
     _bottle_body(world, (0.25, -0.3, TABLE_TOP + BOTTLE.size[2] / 2))
 
 
-def _add_bowl(world: mujoco.MjsBody, walls: int = 12, wall: float = 0.006) -> None:
-    """The pour target: a static bowl on the table at `POUR_TARGET`, a floor disc inside a
-    ring of `walls` box walls whose inner faces lie `BOWL_RADIUS` from its axis."""
+def _add_bowl(world: mujoco.MjsBody, walls: int = 12, wall: float = 0.01) -> None:
+    """The pour target: a static ring of `walls` box walls on the table at `POUR_TARGET`,
+    their inner faces `BOWL_RADIUS` from its axis. The table is its floor: a thin floor
+    plate would let a falling sphere (up to 1 cm per physics step) tunnel into it."""
     x, y = POUR_TARGET
     rgba = (0.85, 0.85, 0.8, 1)
     half_width = (BOWL_RADIUS + wall) * np.tan(np.pi / walls) + 1e-3  # neighbouring walls overlap at the corners
     bowl = world.add_body(name="bowl", pos=(x, y, TABLE_TOP))
-    _surface(bowl.add_geom(name="bowl_floor", type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                           size=(BOWL_RADIUS + wall, 0.002, 0), pos=(0, 0, 0.002), rgba=rgba))  # fmt: skip
+    floor = bowl.add_geom(name="bowl_floor", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=(BOWL_RADIUS, 0.0005, 0),
+                          pos=(0, 0, 0.0005), rgba=rgba)  # fmt: skip
+    _set_bits(floor, (0, 0))  # seen, never touched
     for k in range(walls):
         angle = 2 * np.pi * k / walls
         r = BOWL_RADIUS + wall / 2

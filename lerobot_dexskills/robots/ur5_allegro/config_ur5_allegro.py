@@ -46,12 +46,16 @@ class UR5AllegroConfig(RobotConfig):
     # Above this fingertip force (N, filtered norm) the part of that fingertip's increment
     # pushing further into the contact is removed.
     max_fingertip_force_n: float = 6.0
-    # Arm compliance: above this net fingertip force (N, the vector sum over the four
-    # fingertips, i.e. what the arm pushes through the hand), the flange stops moving into
-    # the contact and backs off `push_compliance_m_per_n` per newton of excess. 8 N spread
-    # over three fingertips is about 2.7 N each, tactile norm 0.55: the release's wipes.
-    max_push_force_n: float = 8.0
-    push_compliance_m_per_n: float = 0.0005
+    # Arm compliance to the net fingertip force (N, the vector sum over the four fingertips,
+    # i.e. what the arm pushes through the hand): above `push_onset_n` the flange moves into
+    # the contact at most `push_compliance_m_per_n` x (`max_push_force_n` - force) per step,
+    # backing off above the limit. With these values the scripted wipe (pressing 2 mm per
+    # step) settles near 9 N over three fingertips: tactile norms averaging 0.59, inside the
+    # release's wipes (0.5-0.67). The onset lies above the heaviest object's weight (the
+    # 220 g bottle: 2.2 N), so carrying is never slowed.
+    max_push_force_n: float = 12.0
+    push_onset_n: float = 3.0
+    push_compliance_m_per_n: float = 0.001
     # Force (N) mapped to tactile norm 1; the release's scale is [0.0293, 1].
     tactile_saturation_n: float = 5.0
     # Cutoff (Hz) of the first-order low-pass filter on the tactile force norm.
@@ -71,7 +75,7 @@ class UR5AllegroConfig(RobotConfig):
         if self.fps <= 0:
             raise ValueError(f"ur5_allegro fps must be positive, got {self.fps}")
         positive = ("max_ee_step_m", "max_ee_step_rad", "max_fingertip_step_m", "max_fingertip_force_n",
-                    "max_push_force_n", "push_compliance_m_per_n", "tactile_saturation_n", "tactile_cutoff_hz",
+                    "max_push_force_n", "push_onset_n", "push_compliance_m_per_n", "tactile_saturation_n", "tactile_cutoff_hz",
                     "contact_threshold_n")  # fmt: skip
         for name in positive:
             value = getattr(self, name)
@@ -83,6 +87,8 @@ class UR5AllegroConfig(RobotConfig):
             raise ValueError(
                 f"ur5_allegro workspace_min {self.workspace_min} must be below workspace_max {self.workspace_max}"
             )
+        if self.push_onset_n >= self.max_push_force_n:
+            raise ValueError("ur5_allegro push_onset_n must be below max_push_force_n")
         if self.contact_threshold_n >= self.tactile_saturation_n:
             raise ValueError("ur5_allegro contact_threshold_n must be below tactile_saturation_n")
 

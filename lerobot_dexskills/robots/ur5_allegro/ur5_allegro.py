@@ -13,11 +13,11 @@ Safety, enforced here and logged whenever it changes an action: non-finite actio
 refused (the robot holds its target), increments are capped, the flange stays inside the
 workspace box, joints inside their limits, a fingertip above the force limit does not
 push further into its contact, and the arm is compliant to what it pushes through the
-fingertips: above `max_push_force_n` of net fingertip force the flange increment loses
-its part into the contact and backs off in proportion to the excess (an admittance
-law), so the arm's motion never crushes what the fingers touch. A grasp's squeeze is
-internal (the fingertip forces cancel) and a held object's weight stays below the limit,
-so neither trips it. `send_action` returns the increments actually applied.
+fingertips: once the net fingertip force passes `push_onset_n`, the flange may move
+into the contact only as fast as the margin to `max_push_force_n` allows, and backs off
+above it (an admittance law), so the arm's motion never crushes what the fingers touch.
+A grasp's squeeze is internal (the fingertip forces cancel) and a held object's weight
+stays below the onset, so neither trips it. `send_action` returns the increments actually applied.
 """
 
 from __future__ import annotations
@@ -200,7 +200,7 @@ class UR5Allegro(Robot):
                   for i, f in enumerate(FINGERS)]  # fmt: skip
         for part, cap, what in parts:
             norm = np.linalg.norm(part)
-            if norm > cap:
+            if norm > cap * (1 + 1e-9):  # a step scaled to the cap is not over it
                 logger.warning("%s: %s increment %.4f capped to %.4f", self, what, norm, cap)
                 part *= cap / norm  # views into `delta`
         reading = self.backend.read()
@@ -224,20 +224,23 @@ class UR5Allegro(Robot):
         return delta
 
     def _limit_push(self, ee_step: np.ndarray, net_force: np.ndarray) -> None:
-        """The arm's force limit, in place on the flange translation `ee_step` (3,): above
-        `max_push_force_n` of net fingertip force, drop the part of the step along the
-        force's opposite and add a back-off of `push_compliance_m_per_n` per newton of
-        excess along it (capped at one step), so the contact force settles at the limit."""
+        """The arm's force limit, in place on the flange translation `ee_step` (3,). Above
+        `push_onset_n` of net fingertip force, the step's part against the force (pushing
+        further in) is held to `push_compliance_m_per_n` x (`max_push_force_n` - force): an
+        admittance law that slows the approach as the force builds, stops it at the limit
+        and backs off above it, so the force settles at the limit. Below the onset (light
+        touches, a held object's weight) steps pass unchanged."""
         c = self.config
         magnitude = float(np.linalg.norm(net_force))
-        if magnitude <= c.max_push_force_n:
+        if magnitude <= c.push_onset_n:
             return
-        normal = net_force / magnitude
-        into = min(float(ee_step @ normal), 0.0)
-        back_off = min(c.push_compliance_m_per_n * (magnitude - c.max_push_force_n), c.max_ee_step_m)
-        ee_step += (back_off - into) * normal
-        logger.debug("%s: %.1f N pushed through the fingertips (limit %.1f N): flange backs off %.1f mm", self,
-                     magnitude, c.max_push_force_n, 1e3 * back_off)  # fmt: skip
+        normal = net_force / magnitude  # out of what the hand pushes on
+        into = -float(ee_step @ normal)  # the step's speed into the contact (m per step)
+        allowed = max(c.push_compliance_m_per_n * (c.max_push_force_n - magnitude), -c.max_ee_step_m)
+        if into > allowed:
+            ee_step += (into - allowed) * normal
+            logger.debug("%s: %.1f N pushed through the fingertips (limit %.1f N): flange step into the "
+                         "contact held to %.1f mm", self, magnitude, c.max_push_force_n, 1e3 * allowed)  # fmt: skip
 
     def _apply(self, delta: np.ndarray) -> np.ndarray:
         """Integrate the increments on the held target, clip to the workspace, solve the IK."""
