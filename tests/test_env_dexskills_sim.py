@@ -109,13 +109,36 @@ def test_bad_task_and_action():
         make_env_config("dexskills_sim", task="reach,juggle")
     with pytest.raises(ValueError, match="unknown dexskills_sim task"):
         DexSkillsSimEnv("juggle")
-    env = gym.make("gym_dexskills_sim/reach", render_mode=None)
+    env = DexSkillsSimEnv("reach", render_mode=None)
+    with pytest.raises(RuntimeError, match="before reset"):
+        env.step(np.zeros(18))
     env.reset(seed=0)
-    with pytest.raises(ValueError, match="18 values"):
-        env.step(np.zeros(3))
+    for bad, expect in ((np.zeros(3), r"shape \(18,\), got \(3,\)"), (np.zeros((2, 9)), r"shape \(18,\), got \(2, 9\)"),
+                        (np.array(["0.1"] * 18), "18 numbers"), (np.ones(18, dtype=bool), "18 numbers")):
+        with pytest.raises(ValueError, match=expect):
+            env.step(bad)
     obs, _, _, _, info = env.step(np.full(18, np.nan))  # refused by the robot: holds still
     assert np.isfinite(obs["agent_pos"]).all() and not info["is_success"]
     env.close()
+    with pytest.raises(RuntimeError, match="closed env"):
+        env.step(np.zeros(18))
+    with pytest.raises(RuntimeError, match="closed env"):
+        env.reset(seed=0)
+
+
+def test_stepping_a_finished_episode_is_refused(make_task_env):
+    env = make_task_env("reach")
+    controller = CONTROLLERS["reach"]()
+    obs, _ = env.reset(seed=3)
+    for _ in range(env._task.episode_length):
+        obs, _, terminated, _, _ = env.step(controller.act(obs["agent_pos"], obs["environment_state"]))
+        if terminated:
+            break
+    assert terminated
+    with pytest.raises(RuntimeError, match="episode has ended"):
+        env.step(np.zeros(18))
+    env.reset(seed=3)  # a new episode steps again
+    env.step(np.zeros(18))
 
 
 def test_render_without_gl_is_a_clear_error():

@@ -172,6 +172,8 @@ class DexSkillsSimEnv(gym.Env):
         return obs | {"skills_done": np.array([float(success)], dtype=np.float32)}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        if not self.robot.is_connected:
+            raise RuntimeError("dexskills_sim: reset() on a closed env; make a new one")
         super().reset(seed=seed)
         self.sim.reset()  # the home pose: reset(seed) depends on nothing that ran before
         self.robot.sync_targets()
@@ -181,15 +183,34 @@ class DexSkillsSimEnv(gym.Env):
         self._start_pose = self.object_pose()
         obs = self._observe()
         success = self._task.is_success(self)
+        self._ended = success
         return self._with_progress(obs, success), {"is_success": success, "task": self.task}
 
+    def _checked_action(self, action) -> np.ndarray:
+        """The action as 18 floats; anything else (another shape, strings, booleans) is an error
+        naming what was expected, never reshaped or cast into something else."""
+        arr = np.asarray(action)
+        if arr.dtype.kind not in "fiu":
+            raise ValueError(f"dexskills_sim action must be {len(ACTION_KEYS)} numbers ({', '.join(ACTION_KEYS[:2])}, ...), "
+                             f"got dtype {arr.dtype}")
+        if arr.shape != (len(ACTION_KEYS),):
+            raise ValueError(f"dexskills_sim action must have shape ({len(ACTION_KEYS)},), got {arr.shape}")
+        return arr.astype(np.float64)
+
     def step(self, action: np.ndarray):
-        action = np.asarray(action, dtype=np.float64).reshape(-1)
-        if action.shape != (len(ACTION_KEYS),):
-            raise ValueError(f"dexskills_sim action must have {len(ACTION_KEYS)} values, got shape {action.shape}")
+        if not self.robot.is_connected:
+            raise RuntimeError("dexskills_sim: step() on a closed env; make a new one")
+        if not hasattr(self, "_ended"):
+            raise RuntimeError("dexskills_sim: step() before reset(); call reset(seed=...) first")
+        if self._ended:
+            # Gymnasium leaves stepping a finished episode undefined; here it is refused (the task's
+            # success would be re-judged on a state past its end). Vector envs reset it themselves.
+            raise RuntimeError("dexskills_sim: the episode has ended (its task succeeded); call reset() before step()")
+        action = self._checked_action(action)
         sent = self.robot.send_action(dict(zip(ACTION_KEYS, action.tolist(), strict=True)))
         obs = self._observe()
         success = self._task.is_success(self)
+        self._ended = success
         info = {"is_success": success, "task": self.task,
                 "sent_action": np.array([sent[k] for k in ACTION_KEYS], dtype=np.float32)}  # after the robot's safety
         return self._with_progress(obs, success), float(success), success, False, info
