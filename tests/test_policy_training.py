@@ -96,7 +96,8 @@ def test_segment_and_evaluate_write_predictions_pictures_and_metrics(trained, co
     assert all(0 <= metrics["pooled"][k] <= 1 for k in keys - {"edit", "edit_all_frames"})
     assert all(0 <= metrics["pooled"][k] <= 100 for k in ("edit", "edit_all_frames"))
 
-    assert main(["evaluate", "--policy", str(tmp_path), "--dataset", str(lh), "--output", str(tmp_path / "ev2")]) == 2
+    (tmp_path / "empty").mkdir()
+    assert main(["evaluate", "--policy", str(tmp_path / "empty"), "--dataset", str(lh), "--output", str(tmp_path / "ev2")]) == 2
     assert "no config.json" in capsys.readouterr().err
 
 
