@@ -2,7 +2,8 @@
 device, normalise / unnormalise) with one guard: a dim whose normalisation scale (its std) is
 below `normalization_std_floor` (state dim 12 and haptic feature dims 12-14 in the release,
 constant up to float noise) is only centred (its std is taken as 1), so other data's values
-there pass through in their own units instead of being blown up by 1/std.
+there pass through in their own units instead of being blown up by 1/std. Actions get a floor
+of their own that only catches dims that never moved (see `make_dexskills_pre_post_processors`).
 
 The guard cannot live in the statistics: `lerobot-train --policy.path=...` (fine-tuning) rebuilds
 LeRobot's `normalizer_processor` / `unnormalizer_processor` with the new dataset's raw stats, and
@@ -29,7 +30,6 @@ from lerobot.processor import (
     PolicyProcessorPipeline,
     ProcessorStep,
     ProcessorStepRegistry,
-    UnnormalizerProcessorStep,
     make_default_pre_post_processors,
 )
 from lerobot.utils.constants import ACTION
@@ -82,39 +82,40 @@ class ScaleFloorProbe(ProcessorStep):
 @ProcessorStepRegistry.register(name="dexskills_scale_floor")
 @dataclass
 class ScaleFloorStep(ProcessorStep):
-    """After a normaliser (`inverse=False`) or an unnormaliser (`inverse=True`) bracketed by a
-    `ScaleFloorProbe`: dims whose raw-data scale is below `floor` are re-mapped as if their std
-    were 1 (normalised = raw - mean; raw = normalised + mean), the others are left as they are."""
+    """After a normaliser bracketed by a `ScaleFloorProbe`: dims whose raw-data scale is below
+    `floor` are re-mapped as if their std were 1 (normalised = raw - mean), the others are left
+    as they are."""
 
     keys: list[str] = field(default_factory=list)
     floor: float = 1e-2
-    inverse: bool = False
 
     def __call__(self, transition: EnvTransition) -> EnvTransition:
         out = transition.copy()
         for (where, key), y in _guarded(transition, self.keys).items():
             y, (y0, y1) = y[:-PROBE_ROWS], y[-PROBE_ROWS:]
-            gain = y1 - y0  # 1 / std normalising, std unnormalising (+ eps, per dim)
-            if self.inverse:  # y = std * n + mean: the policy's n was in raw units minus the mean
-                small = (gain.abs() < self.floor) & (gain != 0)  # std 0: the dim never moved, keep the mean
-            else:  # y = (x - mean) / std: give back x - mean
-                small = gain.abs() > 1 / self.floor
+            gain = y1 - y0  # y = (x - mean) / std: 1 / std (+ eps) per dim
+            small = gain.abs() > 1 / self.floor
             if bool(small.any()):
-                scale = torch.where(small, gain, torch.ones_like(gain))
-                y = torch.where(small, (y - y0) / scale + y0 if self.inverse else y / scale, y)
+                y = torch.where(small, y / torch.where(small, gain, torch.ones_like(gain)), y)  # x - mean
             _put(out, where, key, y)
         return out
 
     def get_config(self) -> dict[str, Any]:
-        return {"keys": list(self.keys), "floor": self.floor, "inverse": self.inverse}
+        return {"keys": list(self.keys), "floor": self.floor}
 
     def transform_features(self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]) -> dict:
         return features
 
 
-def _bracket(pipeline: PolicyProcessorPipeline, step_type: type, keys: list[str], floor: float, inverse: bool) -> None:
+ACTION_STD_FLOOR = 1e-6  # actions: only dims that never moved (std 0) are merely centred
+
+
+def _bracket(pipeline: PolicyProcessorPipeline, step_type: type, floors: dict[float, list[str]]) -> None:
+    """Put one probe before the pipeline's `step_type` and a `ScaleFloorStep` per floor after it."""
     at = next(i for i, s in enumerate(pipeline.steps) if isinstance(s, step_type))
-    pipeline.steps[at:at + 1] = [ScaleFloorProbe(keys), pipeline.steps[at], ScaleFloorStep(keys, floor, inverse)]
+    keys = [k for group in floors.values() for k in group]
+    pipeline.steps[at:at + 1] = [ScaleFloorProbe(keys), pipeline.steps[at],
+                                 *(ScaleFloorStep(group, floor) for floor, group in floors.items())]
 
 
 def make_dexskills_pre_post_processors(
@@ -124,10 +125,12 @@ def make_dexskills_pre_post_processors(
     PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
     PolicyProcessorPipeline[PolicyAction, PolicyAction],
 ]:
-    """LeRobot's default pipelines (standard step names, so train/eval overrides apply), each
-    normaliser bracketed by the scale floor."""
+    """LeRobot's default pipelines (standard step names, so train/eval overrides apply), the
+    normaliser bracketed by the scale floor. Actions are z-scored however small their std, unless
+    it is 0 (`ACTION_STD_FLOOR`): it is their scale (a simulated ΔEE moves a few millimetres per
+    step, std ~0.005), the bank's output is unnormalised by the same std, and the observations'
+    floor on them left the bank a target ~100x too small to learn (its skills never succeeded)."""
     pre, post = make_default_pre_post_processors(config, dataset_stats)
-    keys = [*config.input_features, *config.output_features]
-    _bracket(pre, NormalizerProcessorStep, keys, config.normalization_std_floor, inverse=False)
-    _bracket(post, UnnormalizerProcessorStep, list(config.output_features), config.normalization_std_floor, inverse=True)
+    _bracket(pre, NormalizerProcessorStep, {config.normalization_std_floor: list(config.input_features),
+                                            ACTION_STD_FLOOR: list(config.output_features)})
     return pre, post
