@@ -80,9 +80,10 @@ class DexSkillsConfig(PreTrainedConfig):
             skill information in its latent (README, "Segmentation results").
         excluded_feature_dims: haptic feature dims never fed to the segmenter (default: the
             triu(log cov) terms 71-82, which cannot be recomputed for new recordings).
-        normalization_std_floor: dims whose normalisation scale (std) is below it are only centred
-            (std taken as 1), so dims constant in the training data (state 12, features 12-14) do not
-            blow up on other data (`processor_dexskills.ScaleFloorStep`, on every load path).
+        normalization_std_floor: observation dims whose normalisation scale (std) is below it are
+            only centred (std taken as 1), so dims constant in the training data (state 12, features
+            12-14) do not blow up on other data (`processor_dexskills.ScaleFloorStep`, on every load
+            path; actions are only centred where their std is 0).
 
     Skill bank:
         skill_bank_keys: the observations each skill's MLP acts from (current frame). None: every one
