@@ -2,8 +2,9 @@
 
 Run: `MUJOCO_GL=egl python examples/render_tasks.py [--seed 0] [--output docs/sim_tasks.png]`.
 Each task runs its scripted expert from `reset(seed)` until success (or its episode
-length); the frame half-way through the episode is kept, labelled with the task name.
-The README's simulation picture is this script's output.
+length); the frame half-way through the episode is kept, seen from the scene's two
+cameras (a column per task: the front camera above, the side camera below), labelled
+with the task name. The README's simulation picture is this script's output.
 """
 
 from __future__ import annotations
@@ -12,38 +13,48 @@ import argparse
 import logging
 from pathlib import Path
 
+import mujoco
 import numpy as np
 from PIL import Image, ImageDraw
 
 from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
 from lerobot_dexskills.envs.tasks import TASKS
 
-WIDTH, HEIGHT = 400, 300
+WIDTH, HEIGHT = 320, 240
+CAMERAS = ("front", "side")  # the scene's cameras (`sim.scene`)
 
 
-def middle_frame(task: str, seed: int) -> np.ndarray:
-    """The frame half-way through the expert's episode of `task`."""
+def middle_frames(task: str, seed: int) -> list[np.ndarray]:
+    """The scene half-way through the expert's episode of `task`, from each of `CAMERAS`."""
     env = DexSkillsSimEnv(task, observation_width=WIDTH, observation_height=HEIGHT)
     obs, _ = env.reset(seed=seed)
     expert = env._task.expert()
-    frames = [env.render()]
+    states = [env.sim.data.qpos.copy()]
     for _ in range(env._task.episode_length):
         obs, _, terminated, _, _ = env.step(expert.act(obs["agent_pos"], obs["environment_state"]))
-        frames.append(env.render())
+        states.append(env.sim.data.qpos.copy())
         if terminated:
             break
+    env.sim.data.qpos[:] = states[len(states) // 2]
+    mujoco.mj_forward(env.sim.model, env.sim.data)
+    renderer = mujoco.Renderer(env.sim.model, HEIGHT, WIDTH)
+    frames = []
+    for camera in CAMERAS:
+        renderer.update_scene(env.sim.data, camera=camera)
+        frames.append(renderer.render())
+    renderer.close()
     env.close()
-    return frames[len(frames) // 2]
+    return frames
 
 
-def montage(frames: dict[str, np.ndarray], columns: int = 3) -> Image.Image:
-    """The frames on a grid, each labelled with its task."""
-    rows = -(-len(frames) // columns)
-    sheet = Image.new("RGB", (columns * WIDTH, rows * HEIGHT), "white")
-    for k, (task, frame) in enumerate(frames.items()):
-        tile = Image.fromarray(frame)
-        ImageDraw.Draw(tile).text((8, 6), task, fill="white")
-        sheet.paste(tile, ((k % columns) * WIDTH, (k // columns) * HEIGHT))
+def montage(frames: dict[str, list[np.ndarray]]) -> Image.Image:
+    """A column per task (its frames top to bottom), each tile labelled with the task."""
+    sheet = Image.new("RGB", (len(frames) * WIDTH, len(CAMERAS) * HEIGHT), "white")
+    for col, (task, views) in enumerate(frames.items()):
+        for row, frame in enumerate(views):
+            tile = Image.fromarray(frame)
+            ImageDraw.Draw(tile).text((8, 6), task, fill="white")
+            sheet.paste(tile, (col * WIDTH, row * HEIGHT))
     return sheet
 
 
@@ -53,7 +64,7 @@ def main() -> None:
     parser.add_argument("--output", type=Path, default=Path("docs/sim_tasks.png"))
     args = parser.parse_args()
     logging.disable(logging.WARNING)  # the safety layer logs the scripted squeeze
-    sheet = montage({task: middle_frame(task, args.seed) for task in TASKS})
+    sheet = montage({task: middle_frames(task, args.seed) for task in TASKS})
     args.output.parent.mkdir(parents=True, exist_ok=True)
     sheet.save(args.output, optimize=True)
     print(f"wrote {args.output} ({args.output.stat().st_size // 1024} KB)")

@@ -5,11 +5,14 @@ robot), palm facing the table. In the palm frame, fingers flex towards +x (down 
 world) and the thumb opposes them along the palm z axis (world x). Tasks lay objects with
 their long side facing the robot, so the hand closes across the narrow side (7.5 cm for
 the package, 8.5 cm for the sponge) with the three fingers spread along the length, as a
-real Allegro grasp does. The object centre sits at `GRASP_POINT` (palm frame). Tasks
-use this geometry for their starting conditions and success checks; the controllers use
-it to act. Each controller is the reference its task is held to (it must succeed, doing
-nothing must fail); `envs.modeling_scripted_grasp` wraps `GraspController` as a LeRobot
-policy for `lerobot-eval`.
+real Allegro grasp does. The object centre sits at `GRASP_POINT` (palm frame). The
+bottle standing on the table is grasped from the side instead (`SIDE_GRASP`), its mouth
+free above the hand. Tasks use this geometry for their starting conditions; the
+controllers use it to act, only through the robot's 18-d action and the observation
+(the release state and the object pose), never through the simulator. Each controller is
+the expert its task is held to (it must succeed, doing nothing must fail);
+`envs.modeling_scripted_grasp` wraps `GraspController` as a LeRobot policy for
+`lerobot-eval`.
 """
 
 from __future__ import annotations
@@ -54,7 +57,7 @@ SQUEEZE_STEPS = 4  # squeezing steps: sets the grip force the position-controlle
 LIFT_STEP = 0.01  # flange rise per step while lifting (m)
 LIFT_HEIGHT = 0.15  # the expert lifts this far above the grasp, then holds (m)
 WIPE_STEP = 0.005  # flange travel per step along +x while wiping (m)
-WIPE_PRESS = 0.002  # flange descent per step while pressing: the robot's force limit stops it
+WIPE_PRESS = 0.002  # flange descent per step while pressing: the robot's push-force limit stops it
 WIPE_CONTACTS = 3  # fingertips (of the 3 fingers; the thumb is folded away) that must touch
 WIPE_PRESS_STEPS = 6  # pressing steps once they touch, before wiping
 WIPE_TRAVEL = 0.12  # flange travel along +x of one wipe (m)

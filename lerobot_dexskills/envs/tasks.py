@@ -132,7 +132,7 @@ class LiftWithGrasp(Grasp):
 class WipeForth(Task):
     """Starts with the straight fingers 5 mm above the sponge top (after PreTouch)."""
 
-    name, object_name, episode_length = "wipe_forth", SPONGE.name, 53  # expert: at most 35
+    name, object_name, episode_length = "wipe_forth", SPONGE.name, 62  # expert: at most 41
 
     def reset(self, env: DexSkillsSimEnv, rng: np.random.Generator) -> None:
         super().reset(env, rng)
@@ -161,8 +161,8 @@ class WipeForth(Task):
 class Pour(Task):
     """Starts with the bottle lifted in a side grasp, reached by the side grasp expert."""
 
-    name, object_name, episode_length = "pour", BOTTLE.name, 99  # expert: at most 66
-    PREPARE_STEPS = 80  # budget of the grasp run at reset (it takes about 40)
+    name, object_name, episode_length = "pour", BOTTLE.name, 107  # expert: at most 71
+    PREPARE_STEPS = 80  # budget of the grasp run at reset (it takes about 30)
 
     def reset(self, env: DexSkillsSimEnv, rng: np.random.Generator) -> None:
         for name, (x, y) in _PARKED.items():

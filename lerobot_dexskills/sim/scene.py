@@ -16,8 +16,9 @@ step at well over 20x real time on one core) and for robust contacts:
 - The objects are rigid bodies with soft contacts (no flex bodies). The bottle is a
   thin-walled box shell open at the top, holding a few small spheres to pour into a
   walled bowl; a floor under the table catches whatever falls.
-- Nothing is welded: grasps hold by friction alone. Elliptic cones, `impratio` and the
-  noslip solver remove the creep soft contacts otherwise show under a held load.
+- Nothing is welded: grasps hold by friction alone, on elliptic cones with a high
+  `impratio` (stiff friction). The servo-style ramp of joint targets in `sim_backend`
+  keeps the arm from jerking held objects loose.
 - MuJoCo's sleeping is on: bodies at rest cost nothing until touched.
 """
 
@@ -77,12 +78,14 @@ FLOOR_Z = -0.72  # the floor under the table (m)
 # Arm links that get a collision capsule (the shoulder turns in place and reaches nothing).
 ARM_COLLISION_LINKS = ("upper_arm_link", "forearm_link", "wrist_1_link", "wrist_2_link", "wrist_3_link")
 
-# Fingertip and hand pads: grippy, slightly soft contacts (a 2 mm impedance ramp) that
-# spread the grip over several contact points.
+# Hand collision geoms: grippy, slightly soft contacts (a 2 mm impedance ramp), like the
+# Allegro's rubber fingertips; squeezed objects sink 1-3 mm into the pads.
 PAD_FRICTION = (1.2, 0.02, 0.001)
 PAD_SOLREF = (0.01, 1.0)
 PAD_SOLIMP = (0.95, 0.99, 0.002, 0.5, 2.0)
-NOSLIP_ITERATIONS = 3  # noslip solver passes: no creep of held objects under load
+# Noslip solver passes: none. With the servo targets ramped (`sim_backend`), a lifted package
+# slips 0.2 mm per cm with 0, 1 or 3 passes alike, and each pass costs ~0.15 ms per step.
+NOSLIP_ITERATIONS = 0
 
 # Actuator gains: stiff arm (UR5 position control), compliant fingers (Allegro PD).
 ARM_KP, ARM_DAMPRATIO, ARM_ARMATURE = 10000.0, 1.0, 0.1
@@ -251,6 +254,7 @@ def _add_world(spec: mujoco.MjSpec) -> None:
     spec.visual.global_.offwidth, spec.visual.global_.offheight = 640, 480
     world.add_light(pos=(0.5, 0, 1.5), dir=(0, 0, -1), diffuse=(0.7, 0.7, 0.7))
     world.add_camera(name="front", pos=(1.25, 0.0, 0.6), xyaxes=(0, 1, 0, -0.42, 0, 0.91))
+    world.add_camera(name="side", pos=(0.5, -0.85, 0.45), xyaxes=(1, 0, 0, 0, 0.45, 0.89))  # from the right
     table = world.add_geom(
         name="table", type=mujoco.mjtGeom.mjGEOM_BOX, size=(0.6, 0.6, 0.02), pos=(0.45, 0, TABLE_TOP - 0.02),
         rgba=(0.55, 0.45, 0.35, 1),
