@@ -272,3 +272,71 @@ def test_session_shift_augmentation_is_shared_by_every_frame_of_input_and_target
     torch.testing.assert_close(frames[:, 0], frames[:, -1])  # one shift per window, not per frame
     gain = (frames[:, 0] - frames[:, 0].mean(0)).std() / (frame - frame.mean(0)).std()
     assert not torch.allclose(shifted, x) and 0.8 < gain < 1.3
+
+
+def _state_of(policy) -> tuple:
+    h = policy._history
+    return (None if h is None else (h.dtype, tuple(h.shape), h.clone())), list(map(list, policy._plan)), policy._plan_pos.copy()
+
+
+@pytest.mark.parametrize("bad, expect", [
+    (lambda f: {**f, "observation.state": f["observation.state"].bool()}, "must hold real numbers, got dtype torch.bool"),
+    (lambda f: {**f, "observation.state": [["x"] * 27] * 2}, "must be a tensor or array of numbers"),
+    (lambda f: {**f, "observation.state": torch.randn(3, 27)}, "different batch sizes"),
+    (lambda f: {k: v[:0] for k, v in f.items()}, "batch size 0"),
+    (lambda f: {**f, "task": ["reach"]}, "task must be a string or 2 strings"),
+    (lambda f: {**f, "task": ["reach,juggle", "reach"]}, "juggle"),
+], ids=["bool", "strings", "batch_mismatch", "empty", "short_task_list", "unknown_skill"])
+def test_a_refused_call_leaves_the_policy_as_it_was(bad, expect):
+    """Each bad call is one clear error, and the next good call works as if it never happened."""
+    policy = DexSkillsPolicy(tiny_config()).eval()
+    good = {**frame(2), "task": ["reach,grasp", "reach"]}
+    policy.select_action(good)
+    before = _state_of(policy)
+    with pytest.raises(ValueError, match=expect):
+        policy.select_action(bad(good))
+    after = _state_of(policy)
+    (h0, plans0, pos0), (h1, plans1, pos1) = before, after
+    assert h0[:2] == h1[:2] and torch.equal(h0[2], h1[2]) and plans0 == plans1 and (pos0 == pos1).all()
+    assert policy.select_action(good).shape == (2, 9)
+
+
+def test_conversions_clipping_and_non_finite_outputs():
+    policy = DexSkillsPolicy(tiny_config(plan="reach")).eval()
+    f = frame(1)
+    as_numpy = {k: v.double().numpy() for k, v in f.items()}  # float64 numpy: what a user means is float32
+    a = policy.select_action(as_numpy)
+    assert a.dtype == torch.float32 and policy._history.dtype == torch.float32 and policy.faults == 0
+    huge = {k: v.clone() for k, v in f.items()}
+    huge["observation.state"][0, 0] = 3e38  # normalised input far outside training: clipped, a fault
+    out = policy.select_action(huge)
+    assert torch.isfinite(out).all() and policy.faults == 1 and policy.current_skill[0].faulted
+    last = [m for m in policy.skill_bank.mlps[skill("reach").index].modules() if isinstance(m, torch.nn.Linear)][-1]
+    last.bias.data.fill_(float("inf"))  # an infinite action is held
+    held = policy.select_action(f)
+    torch.testing.assert_close(held, out)
+    assert policy.faults == 2 and policy.current_skill[0].faulted
+    with pytest.raises(ValueError, match="batch size changed from 1 to 2"):
+        policy.select_action(frame(2))
+
+
+def test_task_change_replans_the_row_and_next_skill_checks_rows():
+    policy = DexSkillsPolicy(tiny_config(transition="operator")).eval()
+    policy.select_action({**frame(2), "task": ["reach,grasp", "reach,grasp"]})
+    policy.next_skill([1])
+    policy.select_action({**frame(2), "task": ["reach,grasp", "reach,grasp"]})
+    assert [c.name for c in policy.current_skill] == ["reach", "grasp"]
+    policy.select_action({**frame(2), "task": ["reach,grasp", "pour"]})  # row 1 got a new instruction
+    assert [c.name for c in policy.current_skill] == ["reach", "pour"]
+    for rows in ([-1], [2], [True]):
+        with pytest.raises(ValueError, match="not rows of the current batch"):
+            policy.next_skill(rows)
+
+
+def test_recognise_mode_has_no_confidence_on_nan_frames():
+    policy = DexSkillsPolicy(tiny_config(mode="recognise")).eval()
+    policy.select_action(frame(1))
+    nan = {k: torch.full_like(v, float("nan")) for k, v in frame(1).items()}
+    for _ in range(100):
+        policy.select_action(nan)
+    assert policy.faults == 100 and policy.current_skill[0].faulted and policy.current_skill[0].confidence == 0.0

@@ -111,6 +111,9 @@ class DexSkillsConfig(PreTrainedConfig):
         min_skill_fraction / max_skill_fraction: the auto rule's bounds, as fractions of a skill's
             median demonstrated duration.
         switch_confidence: smoothed probability of the next planned skill that triggers an early switch.
+        input_clip: online inputs are clipped to +-input_clip in normalised units (training std): far
+            outside what training saw the networks' outputs mean nothing (an input of 3e38 gave an
+            infinite action); each clipped row counts as a fault.
 
     Optimiser: AdamW (`optimizer_lr`, `optimizer_weight_decay`, `optimizer_grad_clip_norm`), cosine
     decay with warm-up (`scheduler_warmup_steps`, `scheduler_decay_steps`, `scheduler_decay_lr`); the
@@ -154,6 +157,7 @@ class DexSkillsConfig(PreTrainedConfig):
     min_skill_fraction: float = 0.5
     max_skill_fraction: float = 1.5
     switch_confidence: float = 0.6
+    input_clip: float = 10.0
 
     optimizer_lr: float = 2e-3
     optimizer_weight_decay: float = 1e-4
@@ -210,6 +214,8 @@ class DexSkillsConfig(PreTrainedConfig):
             raise ValueError("need 0 < min_skill_fraction <= max_skill_fraction")
         if self.smoothing_window_s <= 0:
             raise ValueError("smoothing_window_s must be positive")
+        if not self.input_clip > 0:
+            raise ValueError(f"input_clip must be positive (training std), got {self.input_clip}")
 
     # -- temporal indices -------------------------------------------------------------------
     @property

@@ -50,6 +50,7 @@ from lerobot_dexskills.policies.dexskills.segmenter import MLP, FrozenClassifier
 from lerobot_dexskills.skills import NUM_SKILLS, SKILLS, parse_skill_sequence
 
 _SKILL_BY_NAME = {s.name: s.index for s in SKILLS}
+_INT_DTYPES = (torch.uint8, torch.int8, torch.int16, torch.int32, torch.int64)
 DEFAULT_SKILL_DURATION_S = 3.0  # used for skills the training data had no demonstration of
 
 
@@ -312,11 +313,18 @@ class DexSkillsPolicy(PreTrainedPolicy):
         self._plan_pos: np.ndarray = np.zeros(0, dtype=np.int64)
         self._steps_in_skill: np.ndarray = np.zeros(0, dtype=np.int64)
         self._last_action: Tensor | None = None
+        self._tasks: list[str] | None = None  # each row's task string, to re-plan a row whose task changes
         self.current_skill: list[CurrentSkill] = []
 
     def next_skill(self, rows: list[int] | None = None) -> None:
         """Operator call: advance the plan of the given rows (all by default) to its next skill."""
-        for r in range(len(self._plan)) if rows is None else rows:
+        n = len(self._plan)
+        rows = list(range(n)) if rows is None else list(rows)
+        bad = [r for r in rows if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or not 0 <= r < n]
+        if bad:
+            raise ValueError(f"next_skill rows {bad} are not rows of the current batch (0..{n - 1})"
+                             + ("; no episode has started: call select_action first" if n == 0 else ""))
+        for r in rows:
             self._advance(r)
 
     def _advance(self, row: int) -> None:
@@ -334,30 +342,60 @@ class DexSkillsPolicy(PreTrainedPolicy):
                              f"has no demonstrations of; it was trained on {taught}")
         return skills
 
-    def _start_plans(self, batch: dict, n: int) -> None:
-        tasks = batch.get("task")
-        tasks = [tasks] * n if isinstance(tasks, str) else tasks
+    def _plans_for(self, tasks: list[str] | None, n: int) -> list[list[int]]:
+        """Each row's plan: config `plan`, else the row's task in the `plans` file, else its task string."""
         if self.config.plan is not None:
-            sequences = [self.config.plan] * n
-        elif tasks is None:
+            return [self._check_plan(self.config.plan)] * n
+        if tasks is None:
             raise ValueError("plan mode needs a skill sequence: set --policy.plan or --policy.plans, or send it as the task string")
-        elif self._plans_by_task is not None:
+        if self._plans_by_task is not None:
             missing = sorted({t for t in tasks if t not in self._plans_by_task})
             if missing:
                 raise ValueError(f"task(s) {missing} have no plan in {self.config.plans} (it has {sorted(self._plans_by_task)})")
-            sequences = [self._plans_by_task[t] for t in tasks]
-        else:
-            sequences = list(tasks)
-        self._plan = [self._check_plan(seq) for seq in sequences]
-        self._plan_pos = np.zeros(n, dtype=np.int64)
-        self._steps_in_skill = np.zeros(n, dtype=np.int64)
+            return [self._check_plan(self._plans_by_task[t]) for t in tasks]
+        return [self._check_plan(t) for t in tasks]
 
-    def _check_observation(self, batch: dict) -> None:
+    def _acting_inputs(self, batch: dict) -> tuple[dict[str, Tensor], int, list[str] | None]:
+        """The observation as float32 [B, D] tensors, its batch size and per-row task strings,
+        every problem a `ValueError` naming the key and what was expected. Nothing is changed
+        before this returns, so a refused call leaves the policy as it was."""
+        obs = {}
         for key, ft in self.config.input_features.items():
             if key not in batch:
                 raise ValueError(f"observation is missing {key!r}; the policy was trained with {sorted(self.config.input_features)}")
-            if batch[key].ndim != 2 or batch[key].shape[-1] != ft.shape[0]:
-                raise ValueError(f"{key} must be [B, {ft.shape[0]}], got {tuple(batch[key].shape)}")
+            try:
+                x = torch.as_tensor(batch[key])
+            except (TypeError, ValueError, RuntimeError) as exc:
+                raise ValueError(f"{key} must be a tensor or array of numbers [B, {ft.shape[0]}], got {type(batch[key]).__name__} ({exc})") from None
+            if x.dtype == torch.bool or x.is_complex() or not (x.is_floating_point() or x.dtype in _INT_DTYPES):
+                raise ValueError(f"{key} must hold real numbers, got dtype {x.dtype}")
+            if x.ndim != 2 or x.shape[-1] != ft.shape[0]:
+                raise ValueError(f"{key} must be [B, {ft.shape[0]}], got {tuple(x.shape)}")
+            obs[key] = x.to(device=self.skill_duration_s.device, dtype=torch.float32)
+        sizes = {k: x.shape[0] for k, x in obs.items()}
+        n = next(iter(sizes.values()))
+        if len(set(sizes.values())) > 1:
+            raise ValueError(f"observation keys have different batch sizes {sizes}; expected one batch size")
+        if n == 0:
+            raise ValueError("the observation batch is empty (batch size 0); send at least one row")
+        if self._history is not None and self._history.shape[0] != n:
+            raise ValueError(f"batch size changed from {self._history.shape[0]} to {n} mid-episode; call reset() first")
+        tasks = batch.get("task")
+        if isinstance(tasks, str):
+            tasks = [tasks] * n
+        elif tasks is not None:
+            tasks = list(tasks)
+            if len(tasks) != n or not all(isinstance(t, str) for t in tasks):
+                raise ValueError(f"task must be a string or {n} strings (one per row), got {len(tasks)} item(s)")
+        return obs, n, tasks
+
+    def _safe_inputs(self, obs: dict[str, Tensor]) -> tuple[dict[str, Tensor], Tensor, Tensor]:
+        """Inputs clipped to +-`input_clip` (normalised units: training std) where finite; the rows
+        whose frame is all finite, and the rows with a clipped value."""
+        finite = torch.cat(list(obs.values()), dim=-1).isfinite().all(-1)
+        clip = self.config.input_clip
+        clipped = torch.cat([(x.abs() > clip) & x.isfinite() for x in obs.values()], dim=-1).any(-1)
+        return {k: x.clamp(-clip, clip) for k, x in obs.items()}, finite, clipped
 
     def _window_from_history(self) -> dict[str, Tensor]:
         """A one-frame-per-offset batch from the history, edge-padded like LeRobot's loader."""
@@ -374,30 +412,42 @@ class DexSkillsPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def select_action(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
-        """One action [B, action_dim] (normalised) for single frames [B, D] as `lerobot-eval` sends them."""
-        self._check_observation(batch)
+        """One action [B, action_dim] (normalised) for single frames [B, D] as `lerobot-eval` sends them.
+
+        Faults (counted in `faults`, flagged in `current_skill`): a frame with NaN/Inf values (the
+        row holds its last safe action, its recognition confidence is 0), a value beyond
+        +-`input_clip` training std (clipped), an action that comes out non-finite (held)."""
+        obs, n, tasks = self._acting_inputs(batch)
         cfg = self.config
-        n = batch[STATE].shape[0]
-        obs = {k: batch[k].unsqueeze(1) for k in cfg.input_features}
-        finite = torch.cat([batch[k] for k in cfg.input_features], dim=-1).isfinite().all(-1)
-        all_finite = bool(finite.all())
-        frame = self._frame(obs, 0)
-        if self._history is None:
+        starting = self._history is None
+        replan: list[int] = []  # rows starting a plan: all at the first frame, later a row whose task changed
+        if cfg.mode == "plan":
+            if starting:
+                replan = list(range(n))
+            elif cfg.plan is None and tasks is not None:
+                replan = [r for r in range(n) if self._tasks is None or tasks[r] != self._tasks[r]]
+        plans = self._plans_for([tasks[r] for r in replan] if tasks is not None else None, len(replan)) if replan else []
+
+        obs, finite, clipped = self._safe_inputs(obs)
+        frame = self._frame({k: x.unsqueeze(1) for k, x in obs.items()}, 0)
+        if starting:
             # Non-finite values of a first frame enter as 0 (the training mean); later bad frames
             # repeat the row's last frame, so the history, hence every window, stays finite.
             self._history = frame.nan_to_num(0.0, 0.0, 0.0).unsqueeze(1)
             self._last_action = frame.new_zeros(n, self.action_dim)
-            if cfg.mode == "plan":
-                self._start_plans(batch, n)
+            self._plan = [[] for _ in range(n)]
+            self._plan_pos = np.zeros(n, dtype=np.int64)
+            self._steps_in_skill = np.zeros(n, dtype=np.int64)
         else:
-            if not all_finite:
-                frame = torch.where(finite[:, None], frame, self._history[:, -1])
+            frame = torch.where(finite[:, None], frame, self._history[:, -1])
             keep = -cfg.input_indices[0]
             self._history = torch.cat([self._history[:, -keep:], frame.unsqueeze(1)], dim=1)
+        for r, plan in zip(replan, plans):
+            self._plan[r], self._plan_pos[r], self._steps_in_skill[r] = plan, 0, 0
+        self._tasks = tasks
         window = self._window_from_history()
         logits = self._classify(window)[0] if self.training else self._online_classifier(window)
-        probs = logits.softmax(-1)
-        recognised, confidence = self._smoother.update(probs.cpu().numpy())
+        recognised, confidence = self._smoother.update(logits.softmax(-1).cpu().numpy())
 
         if cfg.mode == "recognise":
             skills = recognised.copy()
@@ -408,17 +458,18 @@ class DexSkillsPolicy(PreTrainedPolicy):
             elif cfg.transition == "oracle":
                 self._oracle_transition(batch)
             skills = np.array([self._plan[r][self._plan_pos[r]] for r in range(n)])
-        bank_obs = self._bank_obs(batch)
-        if not all_finite:
-            bank_obs = bank_obs.nan_to_num(0.0, 0.0, 0.0)
-        action = self.skill_bank(bank_obs, skills)
-        if not all_finite:
-            self.faults += int((~finite).sum())
-            logging.warning("dexskills: %d observation row(s) with NaN/Inf; holding the last safe action", int((~finite).sum()))
-            action = torch.where(finite[:, None], action, self._last_action)
+        action = self.skill_bank(self._bank_obs(obs).nan_to_num(0.0, 0.0, 0.0), skills)
+        held = ~finite | ~action.isfinite().all(-1)
+        faulted = held | clipped
+        if bool(faulted.any()):
+            self.faults += int(faulted.sum())
+            logging.warning("dexskills: %d row(s) with NaN/Inf observations or actions (held at the last safe action), "
+                            "%d with values beyond %g training std (clipped)", int(held.sum()), int(clipped.sum()), cfg.input_clip)
+            action = torch.where(held[:, None], self._last_action, action)
+            confidence = np.where(finite.cpu().numpy(), confidence, 0.0)
         self._last_action = action
-        self.current_skill = [CurrentSkill(int(s), SKILLS[int(s)].name, float(c), not bool(f))
-                              for s, c, f in zip(skills, confidence, finite.tolist())]
+        self.current_skill = [CurrentSkill(int(s), SKILLS[int(s)].name, float(c), bool(f))
+                              for s, c, f in zip(skills, confidence, faulted.tolist())]
         return action
 
     def _oracle_transition(self, batch: dict) -> None:
