@@ -117,3 +117,34 @@ def test_tactile_filter_scale_and_threshold():
     steady = TACTILE_FLOOR + (1 - TACTILE_FLOOR) * 3.0 / 5.0
     norm, _ = f.update(forces)
     assert TACTILE_FLOOR < norm[0] < steady - 0.05  # the low-pass filter lags a step input
+
+
+@pytest.mark.parametrize("bad, error, expect", [
+    (lambda a: [0.0] * 18, TypeError, "must be a dict"),
+    (lambda a: {**a, "ee.delta.xx": 0.1}, KeyError, r"unknown key\(s\) \['ee.delta.xx'\]"),
+    (lambda a: {**a, "ee.delta.x": True}, TypeError, r"action\['ee.delta.x'\] must be one number, got True"),
+    (lambda a: {**a, "ee.delta.x": "0.01"}, TypeError, "must be one number"),
+    (lambda a: {**a, "ee.delta.x": None}, TypeError, "must be one number"),
+    (lambda a: {**a, "ee.delta.x": np.zeros(3)}, TypeError, "must be one number"),
+], ids=["list", "misspelled_key", "bool", "string", "none", "array"])
+def test_bad_action_values_are_clear_errors_and_move_nothing(robot, bad, error, expect):
+    before = robot.get_observation()["ee.pos.x"]
+    with pytest.raises(error, match=expect):
+        robot.send_action(bad(dict.fromkeys(ACTION_KEYS, 0.0)))
+    assert robot.get_observation()["ee.pos.x"] == pytest.approx(before, abs=1e-4)
+
+
+def test_huge_action_is_capped_not_zeroed(robot):
+    action = dict.fromkeys(ACTION_KEYS, 0.0)
+    action["ee.delta.x"] = 1e200  # its norm would overflow to inf and the step become 0
+    sent = robot.send_action(action)
+    assert sent["ee.delta.x"] == pytest.approx(robot.config.max_ee_step_m)
+    action["ee.delta.x"] = np.float32(0.001)  # numpy scalars are numbers
+    assert robot.send_action(action)["ee.delta.x"] == pytest.approx(0.001)
+
+
+@pytest.mark.parametrize("field, value", [("workspace_min", (float("nan"), -0.6, 0.0)), ("workspace_max", (1.0, 0.6, float("inf"))),
+                                          ("max_ee_step_m", True)])
+def test_non_finite_or_boolean_safety_limits_are_refused(field, value):
+    with pytest.raises(ValueError, match=field.split("_")[0] if field.startswith("workspace") else field):
+        UR5AllegroConfig(**{field: value})

@@ -79,11 +79,14 @@ class UR5AllegroConfig(RobotConfig):
                     "contact_threshold_n")  # fmt: skip
         for name in positive:
             value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not (math.isfinite(value) and value > 0):
                 raise ValueError(f"ur5_allegro {name} must be a positive number, got {value}")
         if len(self.workspace_min) != 3 or len(self.workspace_max) != 3:
             raise ValueError("ur5_allegro workspace_min / workspace_max must have 3 values (x, y, z)")
-        if any(lo >= hi for lo, hi in zip(self.workspace_min, self.workspace_max, strict=True)):
+        bounds = [*self.workspace_min, *self.workspace_max]
+        if any(isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) for v in bounds):
+            raise ValueError(f"ur5_allegro workspace bounds must be finite numbers, got {self.workspace_min}, {self.workspace_max}")
+        if any(not lo < hi for lo, hi in zip(self.workspace_min, self.workspace_max, strict=True)):
             raise ValueError(
                 f"ur5_allegro workspace_min {self.workspace_min} must be below workspace_max {self.workspace_max}"
             )

@@ -59,6 +59,27 @@ OBSERVATION_KEYS = (
 )
 
 
+def _action_vector(action) -> np.ndarray:
+    """The action dict as 18 floats in `ACTION_KEYS` order; a missing, unknown (a misspelled key
+    would otherwise be ignored silently) or non-numeric entry is an error naming it."""
+    if not isinstance(action, dict):
+        raise TypeError(f"ur5_allegro action must be a dict {{key: float}} with keys {list(ACTION_KEYS)}, got {type(action).__name__}")
+    missing = [key for key in ACTION_KEYS if key not in action]
+    if missing:
+        raise KeyError(f"ur5_allegro action lacks {missing}; expected keys {list(ACTION_KEYS)}")
+    unknown = sorted(set(action) - set(ACTION_KEYS))
+    if unknown:
+        raise KeyError(f"ur5_allegro action has unknown key(s) {unknown}; expected exactly {list(ACTION_KEYS)}")
+    values = []
+    for key in ACTION_KEYS:
+        value = action[key]
+        array = np.asarray(value.detach().cpu() if hasattr(value, "detach") else value)
+        if isinstance(value, bool) or array.dtype == bool or array.dtype.kind not in "fiu" or array.size != 1:
+            raise TypeError(f"ur5_allegro action[{key!r}] must be one number, got {value!r}")
+        values.append(float(array.reshape(())))
+    return np.array(values)
+
+
 def make_backend(config: UR5AllegroConfig, kinematics: Ur5AllegroKinematics, calibration: dict) -> Ur5AllegroBackend:
     """The backend the config asks for (`auto`: hardware when configured, else sim)."""
     backend = config.resolved_backend
@@ -180,11 +201,7 @@ class UR5Allegro(Robot):
 
     def send_action(self, action: dict[str, float]) -> dict[str, float]:
         self._require_connected()
-        missing = [key for key in ACTION_KEYS if key not in action]
-        if missing:
-            raise KeyError(f"ur5_allegro action lacks {missing}; expected keys {ACTION_KEYS}")
-        delta = np.array([float(action[key]) for key in ACTION_KEYS])
-        delta = self._safe_increment(delta)
+        delta = self._safe_increment(_action_vector(action))
         q_target = self._apply(delta)
         self.backend.command(q_target)
         return dict(zip(ACTION_KEYS, delta.tolist(), strict=True))
@@ -199,7 +216,8 @@ class UR5Allegro(Robot):
         parts += [(delta[6 + 3 * i : 9 + 3 * i], c.max_fingertip_step_m, f"{f} translation")
                   for i, f in enumerate(FINGERS)]  # fmt: skip
         for part, cap, what in parts:
-            norm = np.linalg.norm(part)
+            peak = float(np.abs(part).max())  # scaled first: the norm of a 1e200 step must not overflow to inf
+            norm = peak * float(np.linalg.norm(part / peak)) if peak > 0 else 0.0
             if norm > cap * (1 + 1e-9):  # a step scaled to the cap is not over it
                 logger.warning("%s: %s increment %.4f capped to %.4f", self, what, norm, cap)
                 part *= cap / norm  # views into `delta`
