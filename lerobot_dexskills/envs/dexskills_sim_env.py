@@ -28,7 +28,7 @@ import mujoco
 import numpy as np
 
 from lerobot_dexskills.envs.scripted import ScriptedController
-from lerobot_dexskills.envs.tasks import make_task
+from lerobot_dexskills.envs.tasks import Task, make_task
 from lerobot_dexskills.features import HapticFeatureExtractor
 from lerobot_dexskills.layout import FEATURE_DIM, STATE_DIM
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS, UR5Allegro, UR5AllegroConfig, raw_frame
@@ -51,7 +51,10 @@ class DexSkillsSimEnv(gym.Env):
         observation_height: int = 240,
         camera: str = "front",
         robot_config: UR5AllegroConfig | None = None,
+        robot: UR5Allegro | None = None,
     ):
+        """`robot`: a connected sim `ur5_allegro` to act through instead of a new one (the
+        `dexskills_expert` teleoperator's, built by `lerobot-record`); `close()` leaves it connected."""
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"dexskills_sim render_mode must be 'rgb_array' or None, got {render_mode!r}")
         self.task = task
@@ -59,12 +62,16 @@ class DexSkillsSimEnv(gym.Env):
         self.task_description = self._task.description
         self.render_mode = render_mode
         self._size, self._camera = (observation_height, observation_width), camera
-        config = robot_config or UR5AllegroConfig(id="dexskills_sim", backend="sim")
+        config = robot.config if robot else robot_config or UR5AllegroConfig(id="dexskills_sim", backend="sim")
         if config.resolved_backend != "sim":
             raise ValueError("dexskills_sim runs the simulator: robot_config.backend must be 'sim' or 'auto'")
         self.metadata = {**self.metadata, "render_fps": config.fps}
-        self.robot = UR5Allegro(config)
-        self.robot.connect()
+        self._owns_robot = robot is None
+        self.robot = robot or UR5Allegro(config)
+        if self._owns_robot:
+            self.robot.connect()
+        elif not robot.is_connected:
+            raise ValueError("dexskills_sim: the robot passed in must be connected")
         self.sim = self.robot.backend
         self._features = HapticFeatureExtractor()
         self._renderer: mujoco.Renderer | None = None
@@ -150,15 +157,24 @@ class DexSkillsSimEnv(gym.Env):
         return max_steps
 
     # --- gymnasium API --------------------------------------------------------------------
+    @property
+    def task_spec(self) -> Task:
+        """The task object: its expert and success judge, for an agent that acts through the
+        robot itself (the `dexskills_expert` teleoperator under lerobot-record)."""
+        return self._task
+
     def object_pose(self) -> np.ndarray:
         """The task object's position and (x, y, z, w) quaternion (7,)."""
-        body = self.sim.data.body(self._task.object_name)
-        return np.concatenate([body.xpos, body.xquat[[1, 2, 3, 0]]])
+        return self.sim.body_pose(self._task.object_name)
 
     def _observe(self) -> dict[str, np.ndarray]:
-        """Robot observation in the release's layout and the object pose (with the start pose
-        of the episode, the current one while the task is still setting up)."""
-        state, features = self._features.step(raw_frame(self.robot.get_observation()))
+        return self.observation_of(self.robot.get_observation())
+
+    def observation_of(self, robot_observation: dict[str, float]) -> dict[str, np.ndarray]:
+        """The robot's latest observation in the release's layout and the object pose (with the
+        start pose of the episode, the current one while the task is still setting up). Steps
+        the feature extractor: call once per control step."""
+        state, features = self._features.step(raw_frame(robot_observation))
         self._last_state = state
         pose = self.object_pose()
         return {
@@ -233,5 +249,5 @@ class DexSkillsSimEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-        if self.robot.is_connected:
+        if self._owns_robot and self.robot.is_connected:
             self.robot.disconnect()

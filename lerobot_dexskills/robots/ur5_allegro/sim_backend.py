@@ -70,6 +70,12 @@ class MujocoBackend:
         return BackendReading(q=d.qpos[self._qadr].copy(), dq=d.qvel[self._vadr].copy(),
                               fingertip_force=self._fingertip_forces())  # fmt: skip
 
+    def body_pose(self, name: str) -> np.ndarray:
+        """Position and (x, y, z, w) quaternion (7,) of body `name`, e.g. a task object: the
+        scene state a robot does not observe, for the env and the in-process scripted expert."""
+        body = self.data.body(name)
+        return np.concatenate([body.xpos, body.xquat[[1, 2, 3, 0]]])
+
     def _fingertip_forces(self) -> np.ndarray:
         """(4, 3) force on each fingertip in its frame; the sensors give the pads' push in
         the world frame, i.e. minus the force on them."""

@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import logging
 import sys
+import weakref
 from functools import cached_property
 from pathlib import Path
 
@@ -57,6 +58,14 @@ OBSERVATION_KEYS = (
     + [f"{f}.tactile_norm" for f in FINGERS]
     + [f"{f}.contact" for f in FINGERS]
 )
+
+_CONNECTED: weakref.WeakSet[UR5Allegro] = weakref.WeakSet()
+
+
+def connected_robots() -> list[UR5Allegro]:
+    """The connected `ur5_allegro` robots of this process: how an in-process teleoperator
+    (`dexskills_expert`) reaches the robot `lerobot-record` built, which it is never handed."""
+    return list(_CONNECTED)
 
 
 def _action_vector(action) -> np.ndarray:
@@ -109,6 +118,9 @@ class UR5Allegro(Robot):
                                      config.contact_threshold_n)  # fmt: skip
         self._ws_min, self._ws_max = np.array(config.workspace_min), np.array(config.workspace_max)
         self._q_target: np.ndarray | None = None
+        # What the last `get_observation` returned: a teleoperator acting on the robot's state
+        # reads it instead of observing again (which would step the stateful tactile filter twice).
+        self.last_observation: dict[str, float] | None = None
         self.cameras = make_cameras_from_configs(config.cameras)  # LeRobot's record() reads `robot.cameras`
 
     @cached_property
@@ -173,6 +185,7 @@ class UR5Allegro(Robot):
                 logger.warning("%s: no tactile calibration at %s; fingertip forces are not zeroed", self,
                                self.calibration_fpath)  # fmt: skip
         self.sync_targets()
+        _CONNECTED.add(self)
         logger.info("%s connected (backend: %s)", self, self.backend.name)
 
     def sync_targets(self) -> None:
@@ -197,7 +210,8 @@ class UR5Allegro(Robot):
             tactile_norm, contact,
         ])  # fmt: skip
         frames = {name: cam.async_read() for name, cam in self.cameras.items()}
-        return dict(zip(OBSERVATION_KEYS, values.tolist(), strict=True)) | frames
+        self.last_observation = dict(zip(OBSERVATION_KEYS, values.tolist(), strict=True)) | frames
+        return self.last_observation
 
     def send_action(self, action: dict[str, float]) -> dict[str, float]:
         self._require_connected()
@@ -275,6 +289,7 @@ class UR5Allegro(Robot):
 
     def disconnect(self) -> None:
         self._require_connected()
+        _CONNECTED.discard(self)
         self.backend.disconnect()
         for cam in self.cameras.values():
             cam.disconnect()
