@@ -8,8 +8,9 @@ true is counted and discarded, never written. Frames go straight through
 keep real time), with the env's feature extractor reset by every `reset()`. Per frame:
 `observation.state` (27), `observation.haptic_features` (83), `observation.environment_state`
 (14), `observation.skills_done` (1), `action` (18: what the robot sent, after its safety
-limits), `task` (the env's task description: a primitive task's skill name) and
-`skill.index` (the skill the expert is executing).
+limits), `task` (the env's task description: a primitive task's skill name, a long-horizon
+task's name) and `skill.index` (the skill the expert is executing: for a long-horizon task,
+the chain's current skill, which changes when the previous one's goal is met).
 
 Output: written through `atomic_output` (staged, published by rename; an existing output is
 replaced only with `overwrite`). Interrupted (Ctrl-C, SIGTERM) after at least one
@@ -37,7 +38,7 @@ import lerobot_dexskills
 from conversions.card import card_kwargs, write_card
 from lerobot_dexskills.atomic_output import atomic_output
 from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
-from lerobot_dexskills.envs.tasks import TASKS, make_task
+from lerobot_dexskills.envs.tasks import TASKS
 from lerobot_dexskills.layout import FEATURE_LAYOUT_VERSION, FEATURE_NAMES, FPS, STATE_NAMES, versioned_features
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS, ur5_allegro
 from lerobot_dexskills.skills import SKILLS, skill
@@ -134,13 +135,17 @@ class RecordingInterrupted(RuntimeError):
 
 
 def record_episode(env: DexSkillsSimEnv, task: str, seed: int) -> list[dict] | None:
-    """One attempt of `task`'s expert from `reset(seed)`: its frames if it succeeds, else None."""
-    spec = make_task(task)
-    controller, index = spec.expert(), skill(task).index
+    """One attempt of `task`'s expert from `reset(seed)` on `env` (an env of `task`): its
+    frames if it succeeds, else None. A long-horizon expert hands from one skill's expert to
+    the next when that skill's goal is met; each frame's `skill.index` is the skill executing."""
+    if env.task != task:
+        raise ValueError(f"record_episode: the env runs {env.task!r}, not {task!r}")
     obs, info = env.reset(seed=seed)
+    controller = env._task.expert()  # the chain of the task's skill experts (one for a primitive task)
     frames = []
-    for _ in range(spec.episode_length):
+    for _ in range(env._task.episode_length):
         action = controller.act(obs["agent_pos"], obs["environment_state"])
+        index = skill(controller.skill).index  # the skill this action executes
         next_obs, _, terminated, _, info = env.step(action)
         frames.append({
             "observation.state": obs["agent_pos"], "observation.haptic_features": obs["haptic_features"],

@@ -12,24 +12,22 @@ from lerobot.envs.factory import make_env, make_env_config
 from lerobot.envs.utils import preprocess_observation
 
 from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
-from lerobot_dexskills.envs.scripted import CONTROLLERS
 from lerobot_dexskills.envs.tasks import TASKS
 
 
-def run(env, policy, steps=100, seed=0):
+def run(env, policy=None, steps=100, seed=0):
+    """Reset `env` with `seed` and act with `policy` (None: the task's scripted expert)."""
     obs, info = env.reset(seed=seed)
     assert "is_success" in info
+    if policy is None:
+        expert = env._task.expert()
+        policy = lambda o: expert.act(o["agent_pos"], o["environment_state"])  # noqa: E731
     for _ in range(steps):
         obs, _, terminated, _, info = env.step(policy(obs))
         assert "is_success" in info
         if terminated:
             break
     return info["is_success"]
-
-
-def scripted(task):
-    controller = CONTROLLERS[task]()
-    return lambda o: controller.act(o["agent_pos"], o["environment_state"])
 
 
 @pytest.fixture(scope="module")
@@ -49,13 +47,14 @@ def lift_env(make_task_env):
 @pytest.mark.parametrize("task", ["grasp", "lift_with_grasp"])
 def test_scripted_grasp_succeeds_on_nine_of_ten_seeds(make_task_env, task):
     env = make_task_env(task)
-    successes = [run(env, scripted(task), steps=env._task.episode_length, seed=seed) for seed in range(10)]
+    successes = [run(env, steps=env._task.episode_length, seed=seed) for seed in range(10)]
     assert sum(successes) >= 9, successes
 
 
 @pytest.mark.parametrize("task", ["reach", "wipe_forth", "pour"])
 def test_scripted_controller_succeeds(make_task_env, task):
-    assert run(make_task_env(task), scripted(task), steps=60, seed=0)
+    env = make_task_env(task)
+    assert run(env, steps=env._task.episode_length, seed=0)
 
 
 @pytest.mark.parametrize("task", sorted(TASKS))
@@ -65,8 +64,8 @@ def test_do_nothing_fails(make_task_env, task):
 
 def test_skills_done_counts_the_goal_and_start_pose_is_kept(make_task_env):
     env = make_task_env("reach")
-    controller = CONTROLLERS["reach"]()
     obs, _ = env.reset(seed=3)
+    controller = env._task.expert()
     start = obs["environment_state"][:7].copy()
     assert obs["skills_done"][0] == 0 and env.task_description == "reach"
     for _ in range(60):
@@ -128,8 +127,8 @@ def test_bad_task_and_action():
 
 def test_stepping_a_finished_episode_is_refused(make_task_env):
     env = make_task_env("reach")
-    controller = CONTROLLERS["reach"]()
     obs, _ = env.reset(seed=3)
+    controller = env._task.expert()
     for _ in range(env._task.episode_length):
         obs, _, terminated, _, _ = env.step(controller.act(obs["agent_pos"], obs["environment_state"]))
         if terminated:

@@ -67,12 +67,13 @@ def test_reset_is_a_function_of_task_and_seed(task):
 def test_lifted_package_stays_in_the_hand_when_lifting_goes_on():
     env = DexSkillsSimEnv("lift_with_grasp", render_mode=None)
     assert run_expert(env, seed=3)["is_success"]
-    task, start = env._task, env._task.raised(env)
+    skill = env._task.current
+    start = skill.raised(env)
     up = np.zeros(len(ACTION_KEYS))
     up[2] = 0.01
     for _ in range(15):  # 15 cm more at 20 cm/s, past the episode's end
         send(env, up)
-    assert task.raised(env) > start + 0.14 and task.held(env)
+    assert skill.raised(env) > start + 0.14 and skill.held(env)
 
 
 def test_no_weld_or_equality_and_the_robot_never_collides_with_itself():
@@ -129,7 +130,7 @@ def test_push_force_limit_holds_pressing_into_the_sponge():
         reading = env.sim.read()
         net.append(np.linalg.norm(reading.fingertip_force, axis=1).sum())
     assert max(net[-25:]) < 2.0 * limit and np.mean(net[-25:]) < 1.3 * limit
-    assert env._task.tilt(env) < np.deg2rad(5)
+    assert env._task.current.tilt(env) < np.deg2rad(5)
     table = env.sim.model.geom("table").id
     depth = [-c.dist for c in env.sim.data.contact if table in (c.geom1, c.geom2)]
     assert max(depth, default=0.0) < 0.005  # the sponge pressed on the table does not sink in

@@ -183,9 +183,9 @@ class DexSkillsSimEnv(gym.Env):
             "environment_state": np.concatenate([pose, getattr(self, "_start_pose", pose)]).astype(np.float32),
         }
 
-    def _with_progress(self, obs: dict[str, np.ndarray], success: bool) -> dict[str, np.ndarray]:
-        """`obs` with `skills_done`: a primitive task's one skill is done once it succeeds."""
-        return obs | {"skills_done": np.array([float(success)], dtype=np.float32)}
+    def _with_progress(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """`obs` with `skills_done`: how many of the task's skills have their goal met, in order."""
+        return obs | {"skills_done": np.array([float(self._task.skills_done)], dtype=np.float32)}
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         if not self.robot.is_connected:
@@ -193,6 +193,7 @@ class DexSkillsSimEnv(gym.Env):
         super().reset(seed=seed)
         self.sim.reset()  # the home pose: reset(seed) depends on nothing that ran before
         self.robot.sync_targets()
+        self.__dict__.pop("_start_pose", None)  # the experts run at reset see this episode's poses only
         self._task.reset(self, self.np_random)  # may run an expert (targets then stay as it left them)
         mujoco.mj_forward(self.sim.model, self.sim.data)
         self._features.reset()
@@ -200,7 +201,7 @@ class DexSkillsSimEnv(gym.Env):
         obs = self._observe()
         success = self._task.is_success(self)
         self._ended = success
-        return self._with_progress(obs, success), {"is_success": success, "task": self.task}
+        return self._with_progress(obs), {"is_success": success, "task": self.task}
 
     def _checked_action(self, action) -> np.ndarray:
         """The action as 18 floats; anything else (another shape, strings, booleans) is an error
@@ -229,7 +230,7 @@ class DexSkillsSimEnv(gym.Env):
         self._ended = success
         info = {"is_success": success, "task": self.task,
                 "sent_action": np.array([sent[k] for k in ACTION_KEYS], dtype=np.float32)}  # after the robot's safety
-        return self._with_progress(obs, success), float(success), success, False, info
+        return self._with_progress(obs), float(success), success, False, info
 
     def render(self) -> np.ndarray:
         """An RGB frame (H, W, 3) from the scene camera; needs a GL backend (MUJOCO_GL=egl)."""

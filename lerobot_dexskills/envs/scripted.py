@@ -65,6 +65,7 @@ TILT_STEP = 0.08  # bottle tilt per step while pouring (rad)
 POUR_TILT = 2.6  # total tilt (rad): 150 deg, mouth down, so the spheres roll past the shoulder
 CARRY_MOUTH_HEIGHT = 0.30  # mouth height over the bowl, upright: the bottom clears the bowl (m)
 POUR_MOUTH_HEIGHT = 0.12  # mouth height at full tilt, lowered in proportion to the tilt (m)
+DRIFT_M = 0.003  # per-step scale of the smooth drift on free-space moves (m)
 
 
 def grasp_flange_pos(
@@ -87,13 +88,15 @@ class ScriptedController(abc.ABC):
 
     first_phase: str
 
-    def __init__(self, max_ee_step_m: float = 0.02):
-        self.max_step = max_ee_step_m
+    def __init__(self, max_ee_step_m: float = 0.02, rng: np.random.Generator | None = None):
+        self.rng = rng
+        self.max_step = max_ee_step_m * (rng.uniform(0.7, 1.0) if rng is not None else 1.0)
         self.reset()
 
     def reset(self) -> None:
         """Start a new episode."""
         self.phase = self.first_phase
+        self.drift = np.zeros(3)
 
     def _toward(self, ee_pos: np.ndarray, goal: np.ndarray) -> np.ndarray:
         """Half the remaining distance, capped: the arm lags its target by about a step."""
@@ -102,8 +105,11 @@ class ScriptedController(abc.ABC):
         return step if norm <= self.max_step else step * (self.max_step / norm)
 
     def _move(self, action: np.ndarray, ee_pos: np.ndarray, goal: np.ndarray, tol: float, then: str) -> None:
-        """Write the flange step towards `goal`; go to phase `then` once within `tol` (m)."""
-        action[:3] = self._toward(ee_pos, goal)
+        """Write the flange step towards `goal` (with the drift of a human hand, which the
+        next steps correct); go to phase `then` once within `tol` (m)."""
+        if self.rng is not None:
+            self.drift = 0.8 * self.drift + 0.2 * self.rng.normal(0.0, DRIFT_M, 3)
+        action[:3] = self._toward(ee_pos, goal) + self.drift
         if np.linalg.norm(goal - ee_pos) < tol:
             self.phase = then
 
@@ -119,24 +125,18 @@ class ScriptedController(abc.ABC):
         """Fill `action` (zeros: hold still) for the current phase."""
 
 
-class ReachController(ScriptedController):
-    """`reach`: move the flange to the pre-grasp pose above the object, then hold."""
-
-    first_phase = "reach"
-
-    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
-        if self.phase == "reach":
-            self._move(action, ee_pos, pregrasp_flange_pos(pose[:3]), 0.01, then="hold")
-
-
 class GraspController(ScriptedController):
-    """`grasp` / `lift_with_grasp` (palm down, from above) and the bottle's side grasp
+    """`reach` / `pre_grasp` / `grasp` (palm down, from above) and the bottle's side grasp
     (`SideGraspController`): reach the pre-grasp pose, approach the grasp pose, close each
     fingertip until it touches, squeeze a fixed depth, lift `LIFT_HEIGHT` with that grip
     (finger targets fixed), then hold."""
 
     first_phase = "reach"
     rot, point, approach = PALM_DOWN, GRASP_POINT, np.array([0.0, 0.0, PREGRASP_LIFT])
+
+    def __init__(self, max_ee_step_m: float = 0.02, rng: np.random.Generator | None = None, stop_at: str | None = None):
+        self.stop_at = stop_at  # a phase to hold in instead (`reach` stops at "approach", `pre_grasp` at "close")
+        super().__init__(max_ee_step_m, rng)
 
     def reset(self) -> None:
         super().reset()
@@ -145,6 +145,8 @@ class GraspController(ScriptedController):
 
     def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
         grasp = grasp_flange_pos(pose[:3], self.rot, self.point)
+        if self.phase == self.stop_at:
+            return
         if self.phase == "reach":
             self._move(action, ee_pos, grasp + self.approach, 0.01, then="approach")
         elif self.phase == "approach":
@@ -172,12 +174,17 @@ class SideGraspController(GraspController):
 
 
 class WipeController(ScriptedController):
-    """`wipe_forth`: from fingertips resting on the sponge, press down until most fingertips
-    touch and `WIPE_PRESS_STEPS` more (the robot's push-force limit stops the descent at
-    its set force), then push the sponge forth (+x) along the table by `WIPE_TRAVEL`, still
-    pressing, so it wipes the table under the hand; then hold."""
+    """`wipe_forth` / `wipe_back`: from the fingertips above the sponge, press down until most
+    fingertips touch and `WIPE_PRESS_STEPS` more (the robot's push-force limit stops the
+    descent at its set force), then push the sponge along x (`direction` +1 forth, -1 back)
+    on the table by `WIPE_TRAVEL`, still pressing, so it wipes the table under the hand;
+    then hold."""
 
     first_phase = "press"
+
+    def __init__(self, rng: np.random.Generator | None = None, direction: float = 1.0):
+        self.direction = direction
+        super().__init__(rng=rng)
 
     def reset(self) -> None:
         super().reset()
@@ -190,10 +197,10 @@ class WipeController(ScriptedController):
         action[2] = -WIPE_PRESS
         self.pressed += int(contact.sum() >= WIPE_CONTACTS)
         if self.phase == "press" and self.pressed > WIPE_PRESS_STEPS:
-            self.phase, self.wipe_end = "wipe", ee_pos[0] + WIPE_TRAVEL
+            self.phase, self.wipe_end = "wipe", ee_pos[0] + self.direction * WIPE_TRAVEL
         if self.phase == "wipe":
-            action[0] = WIPE_STEP
-            if ee_pos[0] >= self.wipe_end:
+            action[0] = self.direction * WIPE_STEP
+            if self.direction * (ee_pos[0] - self.wipe_end) >= 0:
                 self.phase = "hold"
 
 
@@ -223,11 +230,3 @@ class PourController(ScriptedController):
             if self.tilt >= POUR_TILT:
                 self.phase = "hold"
 
-
-CONTROLLERS: dict[str, type[ScriptedController]] = {
-    "reach": ReachController,
-    "grasp": GraspController,
-    "lift_with_grasp": GraspController,
-    "wipe_forth": WipeController,
-    "pour": PourController,
-}

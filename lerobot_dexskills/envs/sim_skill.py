@@ -1,0 +1,123 @@
+"""`SimSkill`: one skill of the simulator, its scripted expert and its goal in one place.
+
+A skill's goal must be checkable wherever the previous skill of a chain left the scene, so
+`begin()` snapshots the reference state (object pose, contacts) when the skill starts and
+`met()` judges the goal against it, on the object or the hand only, never on time or the
+expert's progress. `met()` is called once per control step while the skill runs: goals
+that need a duration or a distance accumulate it there. The same instance type serves the
+primitive task named after the skill and every long-horizon task that uses it
+(`envs.tasks`). Skill groups register their skills in `SIM_SKILLS` (`envs.grasp_skills`,
+`envs.touch_skills`, `envs.pour_skills`).
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import TYPE_CHECKING, ClassVar, Literal
+
+import numpy as np
+
+from lerobot_dexskills.envs.scripted import ScriptedController
+from lerobot_dexskills.sim.scene import OBJECTS, TABLE_TOP
+
+if TYPE_CHECKING:
+    from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
+
+# How the hand is held: palm down (grasping from above), fingers down (touching and wiping
+# from above), or palm facing +x beside the upright bottle. The robot state carries no
+# flange orientation, so a chain stays within one; a task's start pose follows its first skill.
+HandPose = Literal["palm_down", "fingers_down", "side"]
+AT_REST = 0.01  # object speed below which it is at rest (m/s)
+GRASP_CONTACTS = 3  # fingertips on an object for it to count as held
+POSE_TOL = 0.02  # position tolerance of the pose skills (m)
+
+
+class SimSkill(abc.ABC):
+    """One skill on one object: `expert()` demonstrates it, `met()` says it happened."""
+
+    name: ClassVar[str]
+    object_name: ClassVar[str]  # the object of the primitive task named after the skill
+    after: ClassVar[str | None] = None  # the skill that naturally precedes it (its primitive task's start)
+    hand: ClassVar[HandPose] = "palm_down"
+    steps: ClassVar[int]  # the expert's longest run to the goal over seeds 0-49 (bench_sim_skills)
+
+    def __init__(self, object_name: str):
+        self.obj = object_name
+        self.half_height = next(o for o in OBJECTS if o.name == object_name).size[2] / 2
+
+    def begin(self, env: DexSkillsSimEnv) -> None:
+        """Snapshot the state the goal is judged against: the skill starts now."""
+        self.ref_pos, self.ref_rot = env.object_pos(self.obj), env.object_rot(self.obj)
+        self.ref_flange = env.flange_pos()
+
+    @abc.abstractmethod
+    def met(self, env: DexSkillsSimEnv) -> bool:
+        """Whether the goal is met in the current state (called once per control step)."""
+
+    @abc.abstractmethod
+    def expert(self, rng: np.random.Generator | None = None) -> ScriptedController:
+        """A fresh scripted expert for this skill on `self.obj`."""
+
+    # --- measurements the goals share --------------------------------------------------
+    def raised(self, env: DexSkillsSimEnv) -> float:
+        """How far the object is above where it was when the skill began (m)."""
+        return float(env.object_pos(self.obj)[2] - self.ref_pos[2])
+
+    def gap(self, env: DexSkillsSimEnv) -> float:
+        """Height of the object's bottom above the table (m), for an object lying flat."""
+        return float(env.object_pos(self.obj)[2] - self.half_height - TABLE_TOP)
+
+    def tilt(self, env: DexSkillsSimEnv) -> float:
+        """Angle between the object's up axis and the vertical (rad)."""
+        return float(np.arccos(np.clip(env.object_rot(self.obj)[2, 2], -1.0, 1.0)))
+
+    def held(self, env: DexSkillsSimEnv, contacts: int = GRASP_CONTACTS) -> bool:
+        """At least `contacts` fingertips on the object, as the sim and the robot's flags see it."""
+        return env.fingertips_on(self.obj) >= contacts and env.contacts().sum() >= contacts
+
+    def free(self, env: DexSkillsSimEnv) -> bool:
+        """No fingertip touches anything."""
+        return not env.contacts().any() and env.fingertips_on(self.obj) == 0
+
+    def speed(self, env: DexSkillsSimEnv) -> float:
+        """The object's linear speed (m/s)."""
+        joint = env.sim.model.joint(f"{self.obj}_free")
+        return float(np.linalg.norm(env.sim.data.qvel[joint.dofadr[0] : joint.dofadr[0] + 3]))
+
+
+SIM_SKILLS: dict[str, type[SimSkill]] = {}
+
+
+def register(cls: type[SimSkill]) -> type[SimSkill]:
+    """Class decorator: the skill exists in the simulator under `cls.name`."""
+    SIM_SKILLS[cls.name] = cls
+    return cls
+
+
+class ChainExpert(ScriptedController):
+    """The experts of a task's skills in order, each handing over to the next when its
+    goal is met (the task's own goal check, `progress()`, i.e. `skills_done`). `skill`
+    names the skill being executed: what recordings write as `skill.index`."""
+
+    first_phase = "chain"
+
+    def __init__(self, skills: list[SimSkill], progress, rng: np.random.Generator | None = None):
+        self.skills, self.progress, self.rng = skills, progress, rng
+        super().__init__()
+
+    def reset(self) -> None:
+        super().reset()
+        self.k, self.current = -1, None
+
+    @property
+    def skill(self) -> str:
+        return self.skills[max(self.k, 0)].name
+
+    def act(self, state: np.ndarray, object_pose: np.ndarray) -> np.ndarray:
+        k = min(self.progress(), len(self.skills) - 1)
+        if k != self.k:
+            self.k, self.current = k, self.skills[k].expert(self.rng)
+        return self.current.act(state, object_pose)
+
+    def _act(self, action, ee_pos, contact, pose) -> None:  # act() delegates whole
+        raise NotImplementedError
