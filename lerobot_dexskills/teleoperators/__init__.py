@@ -5,6 +5,8 @@ imports the device module from the config's name only when the teleoperator is m
 """
 
 from lerobot_dexskills.teleoperators.dexskills_expert import DexSkillsExpertConfig
+from lerobot_dexskills.teleoperators.dexskills_keyboard import DexSkillsKeyboardConfig
 from lerobot_dexskills.teleoperators.dexskills_replay import DexSkillsReplayConfig
+from lerobot_dexskills.teleoperators.haption_virtuose import HaptionVirtuoseConfig
 
-__all__ = ["DexSkillsExpertConfig", "DexSkillsReplayConfig"]
+__all__ = ["DexSkillsExpertConfig", "DexSkillsKeyboardConfig", "DexSkillsReplayConfig", "HaptionVirtuoseConfig"]
