@@ -4,7 +4,9 @@
 
 Every call gets one new frame (batch 1), as `lerobot-eval` sends them; ACT is state-only
 (`observation.state` + `observation.environment_state`, which it requires without cameras)
-with `n_action_steps=1`, so every call runs its network. Untrained weights time the same as
+with `n_action_steps=1`, so every call runs its network. Each policy is timed alone and with its
+pre/post-processors (LeRobot's pipelines: batching, device, normalisation; dexskills' scale floor),
+which `lerobot-eval` and the robot run around every call. Untrained weights time the same as
 trained ones; pass `--policy` to time a checkpoint instead. Prints p50 / p99 / mean in ms.
 """
 
@@ -44,18 +46,32 @@ def act() -> ACTPolicy:
     return ACTPolicy(cfg)
 
 
-def time_calls(policy, frames: list[dict], calls: int) -> np.ndarray:
+def processors(policy, path: str | None):
+    """The policy's pre/post-processors: a checkpoint's own, else built with unit statistics."""
+    from lerobot.policies.factory import make_pre_post_processors
+
+    if path:
+        return make_pre_post_processors(policy.config, pretrained_path=path,
+                                        preprocessor_overrides={"device_processor": {"device": "cpu"}})
+    stats = {k: {"mean": torch.zeros(ft.shape), "std": torch.ones(ft.shape)}
+             for k, ft in {**policy.config.input_features, **policy.config.output_features}.items()}
+    return make_pre_post_processors(policy.config, dataset_stats=stats)
+
+
+def time_calls(policy, frames: list[dict], calls: int, pipelines=None) -> np.ndarray:
+    pre, post = pipelines or (lambda x: x, lambda x: x)
     policy.eval()
     policy.reset()
-    for f in frames[:100]:  # warm-up
-        policy.select_action(f)
+    with torch.inference_mode():
+        for f in frames[:100]:  # warm-up
+            post(policy.select_action(pre(f)))
     policy.reset()
     out = np.empty(calls)
     with torch.inference_mode():
         for i in range(calls):
             f = frames[i % len(frames)]
             t = time.perf_counter()
-            policy.select_action(f)
+            post(policy.select_action(pre(f)))
             out[i] = time.perf_counter() - t
     return out * 1e3
 
@@ -69,10 +85,14 @@ def main() -> None:
     torch.manual_seed(0)
     frames = [{"observation.state": torch.randn(1, 27), "observation.haptic_features": torch.randn(1, 83)} for _ in range(512)]
     act_frames = [{"observation.state": f["observation.state"], "observation.environment_state": f["observation.haptic_features"]} for f in frames]
+    plan, recognise, act_policy = dexskills("plan", args.policy), dexskills("recognise", args.policy), act()
     rows = [
-        ("dexskills plan (auto transitions)", time_calls(dexskills("plan", args.policy), frames, args.calls)),
-        ("dexskills recognise", time_calls(dexskills("recognise", args.policy), frames, args.calls)),
-        ("ACT state-only, n_action_steps=1", time_calls(act(), act_frames, args.calls)),
+        ("dexskills plan (auto transitions)", time_calls(plan, frames, args.calls)),
+        ("dexskills plan + processors", time_calls(plan, frames, args.calls, processors(plan, args.policy))),
+        ("dexskills recognise", time_calls(recognise, frames, args.calls)),
+        ("dexskills recognise + processors", time_calls(recognise, frames, args.calls, processors(recognise, args.policy))),
+        ("ACT state-only, n_action_steps=1", time_calls(act_policy, act_frames, args.calls)),
+        ("ACT + processors", time_calls(act_policy, act_frames, args.calls, processors(act_policy, None))),
     ]
     print(f"select_action latency, 1 CPU thread, batch 1, {args.calls} calls (target: dexskills p99 <= 2 ms)\n")
     print("| policy | p50 ms | p99 ms | mean ms |\n|---|---|---|---|")

@@ -20,6 +20,7 @@ import torch
 from lerobot.processor import PolicyProcessorPipeline
 from lerobot.utils.constants import POLICY_PREPROCESSOR_DEFAULT_NAME
 from lerobot_dexskills.atomic_output import output_files
+from lerobot_dexskills.evaluation.semi_markov import DurationPrior, decode, grammar_transitions
 from lerobot_dexskills.evaluation.smoothing import smooth_offline
 from lerobot_dexskills.layout import check_feature_layout
 from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy
@@ -133,7 +134,7 @@ def predict_episode(policy: DexSkillsPolicy, preprocessor: PolicyProcessorPipeli
         probs.append(p.cpu().numpy())
         feats.append(f.cpu().numpy())
     probs_all = np.concatenate(probs)
-    smoothed, confidence = smooth_offline(probs_all, policy.config.smoothing_window)
+    smoothed, confidence = offline_labels(policy, probs_all)
     return EpisodePrediction(key, int(cols["episode_index"][0]), cols["skill.index"].astype(np.int64), probs_all, smoothed,
                              confidence, np.concatenate(feats))
 
@@ -148,6 +149,28 @@ def dataset_fps(root: str | Path) -> int:
     if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not fps > 0:
         raise ValueError(f"{info_path} [fps]: expected a positive frame rate, got {fps!r}")
     return int(fps) if float(fps).is_integer() else fps
+
+
+def offline_labels(policy: DexSkillsPolicy, probs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A whole recording's skill per frame and its confidence, by the policy's `offline_decoder`:
+    the paper's look-ahead smoothing, or the semi-Markov decoder with duration priors from the
+    demonstrations the policy was trained on (confidence: the mean probability of the decoded
+    skill over its segment)."""
+    cfg = policy.config
+    if cfg.offline_decoder == "paper":
+        return smooth_offline(probs, cfg.smoothing_window)
+    frames = policy.skill_duration_s.cpu().numpy().astype(np.float64) * cfg.fps
+    durations = DurationPrior(np.log(np.maximum(frames, 1.0)), np.full(len(frames), cfg.decoder_duration_log_std))
+    taught = policy.skill_episodes.cpu().numpy().astype(np.float64)
+    prior = np.maximum(taught, 0) * frames
+    prior = prior / prior.sum() if prior.sum() > 0 else None
+    labels = decode(probs, durations, class_prior=prior, prior_weight=cfg.decoder_prior_weight,
+                    duration_weight=cfg.decoder_duration_weight, transitions=grammar_transitions(cfg.decoder_pre_bonus))
+    change = np.flatnonzero(np.diff(labels)) + 1
+    confidence = np.empty(len(labels))
+    for s, e in zip(np.r_[0, change], np.r_[change, len(labels)]):
+        confidence[s:e] = probs[s:e, labels[s]].mean()
+    return labels, confidence
 
 
 def segment_dataset(policy_path: str | Path, dataset_root: str | Path, episodes: list[str] | None = None) -> list[EpisodePrediction]:

@@ -96,6 +96,18 @@ class DexSkillsConfig(PreTrainedConfig):
         skill_bank_hidden_dims: hidden widths of each skill's MLP.
         segmenter_loss_weight / skill_bank_loss_weight: weights of the two parts in `forward`'s loss.
 
+    Offline segmentation (`dexskills segment` / `evaluate` / `annotate`: a whole recording at once):
+        offline_decoder: `paper`, the authors' frame-wise look-ahead smoothing over `smoothing_window_s`;
+            or `semi_markov`, the most likely sequence of (skill, duration) segments
+            (`evaluation.semi_markov`) with log-normal durations around each skill's median
+            demonstrated duration and the Table I "pre -> skill" grammar.
+        decoder_duration_log_std: spread of the semi-Markov duration prior (log space): operators
+            in long demonstrations are not timed like the primitives.
+        decoder_duration_weight: weight of the duration prior against the frames' log-probabilities.
+        decoder_prior_weight: 1 divides the training class prior out of the frame posteriors
+            (scaled likelihoods, as hybrid HMMs use); 0 keeps the posteriors.
+        decoder_pre_bonus: how much more likely a "pre" skill is followed by its skill than by another.
+
     Smoothing and acting:
         smoothing_window_s: the paper's 1.5 s window of summed softmax probabilities.
         mode: `plan` follows `plan`, else the row's entry in `plans`, else the `task` string sent with
@@ -149,6 +161,11 @@ class DexSkillsConfig(PreTrainedConfig):
     segmenter_loss_weight: float = 1.0
     skill_bank_loss_weight: float = 1.0
 
+    offline_decoder: str = "paper"
+    decoder_duration_log_std: float = 0.6
+    decoder_duration_weight: float = 1.0
+    decoder_prior_weight: float = 0.0
+    decoder_pre_bonus: float = 5.0
     smoothing_window_s: float = 1.5
     mode: str = "plan"
     plan: str | None = None
@@ -214,6 +231,14 @@ class DexSkillsConfig(PreTrainedConfig):
             raise ValueError("need 0 < min_skill_fraction <= max_skill_fraction")
         if self.smoothing_window_s <= 0:
             raise ValueError("smoothing_window_s must be positive")
+        if self.offline_decoder not in ("paper", "semi_markov"):
+            raise ValueError(f"offline_decoder must be 'paper' or 'semi_markov', got {self.offline_decoder!r}")
+        for name in ("decoder_duration_log_std", "decoder_pre_bonus"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        for name in ("decoder_duration_weight", "decoder_prior_weight"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not self.input_clip > 0:
             raise ValueError(f"input_clip must be positive (training std), got {self.input_clip}")
 
