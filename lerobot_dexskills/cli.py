@@ -81,7 +81,7 @@ def _segment(args: argparse.Namespace) -> int:
     from lerobot_dexskills.segmentation import dataset_fps, segment_dataset, write_segmentation
 
     check_overlap(args.output, [args.policy, args.dataset])
-    preds = segment_dataset(args.policy, args.dataset, _episode_keys(args.episodes))
+    preds = segment_dataset(args.policy, args.dataset, _episode_keys(args.episodes), args.decoder)
     path = write_segmentation(preds, args.output, fps=dataset_fps(args.dataset))
     print(f"segmented {len(preds)} episode(s), {sum(len(p.skill_true) for p in preds)} frames -> {path}")
     return 0
@@ -92,7 +92,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     from lerobot_dexskills.segmentation import evaluate, segment_dataset
 
     check_overlap(args.output, [args.policy, args.dataset])
-    metrics = evaluate(segment_dataset(args.policy, args.dataset, _episode_keys(args.episodes)), args.output)
+    metrics = evaluate(segment_dataset(args.policy, args.dataset, _episode_keys(args.episodes), args.decoder), args.output)
     pooled = metrics["pooled"]
     print("pooled: " + ", ".join(f"{k} {v:.3f}" for k, v in pooled.items()))
     print(f"-> {Path(args.output) / 'metrics.json'}")
@@ -177,6 +177,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--dataset", required=True, help="a LeRobot dataset folder, e.g. CONVERTED/long_horizon")
         p.add_argument("--episodes", help="comma-separated episode keys (LH_5,LH_7); default: all")
         p.add_argument("--output", required=True, help="output folder (its other files are kept; never inside the dataset or policy)")
+        p.add_argument("--decoder", choices=("paper", "semi_markov"),
+                       help="offline decoder (default: the checkpoint's offline_decoder): the paper's smoothing or semi-Markov")
         p.set_defaults(func=func)
     p = sub.add_parser("annotate", help="copy a LeRobot dataset with per-frame predicted skills and segments",
                        description="Write a copy of any LeRobot dataset with the policy's input features, adding per-frame "

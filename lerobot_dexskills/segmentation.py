@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import json
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -173,10 +173,14 @@ def offline_labels(policy: DexSkillsPolicy, probs: np.ndarray) -> tuple[np.ndarr
     return labels, confidence
 
 
-def segment_dataset(policy_path: str | Path, dataset_root: str | Path, episodes: list[str] | None = None) -> list[EpisodePrediction]:
+def segment_dataset(policy_path: str | Path, dataset_root: str | Path, episodes: list[str] | None = None,
+                    decoder: str | None = None) -> list[EpisodePrediction]:
     """Predictions for every episode (or those keyed in `episodes`), after checking that the
-    dataset's frame rate is the policy's (its windows and smoothing are in frames)."""
+    dataset's frame rate is the policy's (its windows and smoothing are in frames); `decoder`
+    overrides the checkpoint's `offline_decoder`."""
     policy, preprocessor = load_policy(policy_path)
+    if decoder is not None:
+        policy.config = replace(policy.config, offline_decoder=decoder)
     fps = dataset_fps(dataset_root)
     if fps != policy.config.fps:
         raise ValueError(f"{dataset_root}: recorded at {fps} fps, but the policy {policy_path} was trained at "

@@ -185,3 +185,16 @@ def test_annotate_writes_a_loadable_copy_and_keeps_ground_truth(setup, tmp_path,
     assert "output exists" in capsys.readouterr().err
     assert main(["annotate", "--policy", str(ckpt), "--dataset", str(out), "--output", str(tmp_path / "twice")]) == 2
     assert "already holds skill.predicted_index" in capsys.readouterr().err
+
+
+def test_semi_markov_decoder_from_the_command_line(setup, tmp_path):
+    from lerobot_dexskills.segmentation import segment_dataset
+
+    ckpt, lh = setup
+    assert main(["evaluate", "--policy", str(ckpt), "--dataset", str(lh), "--output", str(tmp_path / "hsmm"), "--decoder", "semi_markov"]) == 0
+    metrics = json.loads((tmp_path / "hsmm" / "metrics.json").read_text())
+    assert 0 <= metrics["pooled"]["accuracy"] <= 1
+    for p in segment_dataset(ckpt, lh, decoder="semi_markov"):
+        runs = np.flatnonzero(np.diff(p.skill_pred)) + 1
+        assert len(runs) < len(p.skill_pred) / 5  # whole segments, not frame-wise flicker
+        assert ((0 <= p.confidence) & (p.confidence <= 1)).all()
