@@ -54,6 +54,10 @@ def test_config_validation(tmp_path):
         UR5AllegroConfig(backend="hardware")
     with pytest.raises(ValueError, match="max_ee_step_m"):
         UR5AllegroConfig(max_ee_step_m=float("nan"))
+    with pytest.raises(ValueError, match="push_onset_n"):
+        UR5AllegroConfig(push_onset_n=20.0, max_push_force_n=12.0)
+    with pytest.raises(ValueError, match="push_compliance_m_per_n"):
+        UR5AllegroConfig(push_compliance_m_per_n=0.0)
     with pytest.raises(ValueError, match="workspace_min"):
         UR5AllegroConfig(workspace_min=(1.0, 0.0, 0.0), workspace_max=(0.5, 1.0, 1.0))
     hardware = UR5AllegroConfig(ur5_host="192.168.1.10", allegro_can_channel="can0", calibration_dir=tmp_path)
