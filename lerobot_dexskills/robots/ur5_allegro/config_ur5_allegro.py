@@ -50,10 +50,11 @@ class UR5AllegroConfig(RobotConfig):
     # i.e. what the arm pushes through the hand): above `push_onset_n` the flange moves into
     # the contact at most `push_compliance_m_per_n` x (`max_push_force_n` - force) per step,
     # backing off above the limit. With these values the scripted wipe (pressing 2 mm per
-    # step) settles near 9 N over three fingertips: tactile norms averaging 0.59, inside the
-    # release's wipes (0.5-0.67). The onset lies above the heaviest object's weight (the
-    # 220 g bottle: 2.2 N), so carrying is never slowed.
-    max_push_force_n: float = 12.0
+    # step) gives tactile norms of 0.70-0.75 per fingertip in contact (the release's Wipe
+    # Forth: 0.71-0.89) and 0.51 over all frames and fingertips (the release's wipes: 0.51
+    # and 0.60). The onset lies above the heaviest object's weight (the 220 g bottle: 2.2 N),
+    # so carrying is never slowed.
+    max_push_force_n: float = 14.0
     push_onset_n: float = 3.0
     push_compliance_m_per_n: float = 0.001
     # Force (N) mapped to tactile norm 1; the release's scale is [0.0293, 1].
