@@ -1,11 +1,14 @@
 """Benchmark of the `dexskills_sim` experts: success and contact statistics per task.
 
 Each seed runs on a FRESH env (nothing carried over from other episodes), the expert
-acting until success or the task's `episode_length`. Per task it prints the expert's
-success over the seeds, the mean episode length in steps and the longest run to success
-(a task's `episode_length` is 1.5 x that), the tactile norm per fingertip (mean / max over
-the steps its contact flag is on), the contact fraction (fingertip-steps in contact), and
-the deepest penetration into the table of the robot and of any object (mm).
+acting until success or the task's `episode_length`; primitive and long-horizon tasks
+alike (a long-horizon expert is the chain of its skills' experts). Per task it prints the
+expert's success over the seeds, the mean number of skills done in order out of the plan,
+the mean episode length in steps and the longest run to success, the tactile norm per
+fingertip (mean / max over the steps its contact flag is on), the contact fraction
+(fingertip-steps in contact), and the deepest penetration into the table of the robot and
+of any object (mm). Then, per skill, the longest run of its expert to its goal over every
+chain it ran in (`SimSkill.steps`: a task's `episode_length` is 1.5 x the sum of its skills').
 
 Run: `OMP_NUM_THREADS=1 MUJOCO_GL=egl python benchmarks/bench_sim_skills.py [--seeds 50]
 [--start 10000] [--tasks reach,pour]`. The default seeds 10000.. are never used by
@@ -37,6 +40,8 @@ class TaskStats:
     contact_steps: int = 0
     robot_depth: float = 0.0
     object_depth: float = 0.0
+    skills_done: list[int] = dataclasses.field(default_factory=list)
+    skill_steps: dict[str, list[int]] = dataclasses.field(default_factory=dict)
 
 
 def table_penetration(env: DexSkillsSimEnv) -> tuple[float, float]:
@@ -62,9 +67,15 @@ def run_task(task: str, seeds: range) -> TaskStats:
         env = DexSkillsSimEnv(task, render_mode=None)
         length = env._task.episode_length
         obs, info = env.reset(seed=seed)
-        expert = env._task.expert()
+        expert, done, began = env._task.expert(), 0, 0
         for step in range(1, length + 1):
-            obs, _, terminated, _, info = env.step(expert.act(obs["agent_pos"], obs["environment_state"]))
+            action = expert.act(obs["agent_pos"], obs["environment_state"])
+            skill = expert.skill
+            obs, _, terminated, _, info = env.step(action)
+            if int(obs["skills_done"][0]) > done:  # `skill` met its goal on this step
+                done = int(obs["skills_done"][0])
+                stats.skill_steps.setdefault(skill, []).append(step - began)
+                began = step
             state = obs["agent_pos"]
             contact = state[STATE_CONTACT] > 0.5
             for i in np.flatnonzero(contact):
@@ -77,6 +88,7 @@ def run_task(task: str, seeds: range) -> TaskStats:
         env.close()
         stats.episodes += 1
         stats.steps.append(step)
+        stats.skills_done.append(done)
         if info["is_success"]:
             stats.successes += 1
             stats.steps_to_success.append(step)
@@ -91,18 +103,23 @@ def main() -> None:
     args = parser.parse_args()
     logging.disable(logging.WARNING)  # the safety layer logs the scripted squeeze
     seeds = range(args.start, args.start + args.seeds)
-    header = (f"{'task':<16} {'success':>9} {'steps':>6} {'to succ.':>8}  {'tactile mean/max per fingertip (in contact)':<46}"
-              f" {'contact':>7} {'robot':>6} {'object':>6}")  # fmt: skip
-    rows = []
+    header = (f"{'task':<18} {'success':>9} {'done/plan':>9} {'steps':>6} {'to succ.':>8}  "
+              f"{'tactile mean/max per fingertip (in contact)':<46} {'contact':>7} {'robot':>6} {'object':>6}")  # fmt: skip
+    rows, skill_steps = [], {}
     for task in args.tasks.split(","):
         s = run_task(task, seeds)
+        for name, steps in s.skill_steps.items():
+            skill_steps.setdefault(name, []).extend(steps)
         tactile = "  ".join(f"{np.mean(t):.2f}/{np.max(t):.2f}" if t else "  -/-  " for t in s.tactile)
-        longest = max(s.steps_to_success, default=0)
-        rows.append(f"{task:<16} {s.successes:>3}/{s.episodes:<5} {np.mean(s.steps):>6.1f} {longest:>8}  {tactile:<46}"
-                    f" {s.contact_steps / (4 * sum(s.steps)):>7.2f} {1e3 * s.robot_depth:>6.1f} {1e3 * s.object_depth:>6.1f}")  # fmt: skip
+        longest, plan = max(s.steps_to_success, default=0), len(TASKS[task].skills)
+        rows.append(f"{task:<18} {s.successes:>3}/{s.episodes:<5} {np.mean(s.skills_done):>5.2f}/{plan:<3} "
+                    f"{np.mean(s.steps):>6.1f} {longest:>8}  {tactile:<46} {s.contact_steps / (4 * sum(s.steps)):>7.2f} "
+                    f"{1e3 * s.robot_depth:>6.1f} {1e3 * s.object_depth:>6.1f}")  # fmt: skip
     print(f"seeds {seeds.start}..{seeds.stop - 1}, fresh env per seed; penetration into the table in mm")
     print(header)
     print("\n".join(rows))
+    print("\nlongest expert run to each skill's goal (steps), over every task it ran in: "
+          + ", ".join(f"{k} {max(v)}" for k, v in sorted(skill_steps.items())))
 
 
 if __name__ == "__main__":

@@ -26,6 +26,7 @@ from collections.abc import Callable
 import gymnasium as gym
 import mujoco
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from lerobot_dexskills.envs.scripted import ScriptedController
 from lerobot_dexskills.envs.tasks import Task, make_task
@@ -36,6 +37,7 @@ from lerobot_dexskills.sim.robot_description import EE_LINK
 from lerobot_dexskills.sim.scene import BOTTLE, N_SPHERES, OBJECTS
 
 ENV_STATE_DIM = 14  # object pose now (7), object pose at the episode's start (7)
+TURN_STEPS = 20  # `move_hand(turned_from=...)`: the in-place wrist turn in this many IK targets
 
 
 class DexSkillsSimEnv(gym.Env):
@@ -137,10 +139,23 @@ class DexSkillsSimEnv(gym.Env):
                               -BOTTLE.size[2] / 2 + 0.015 + 0.02 * layer])  # fmt: skip
             self._set_free(f"sphere_{i}", base + rot @ local)
 
-    def move_hand(self, flange_pos: np.ndarray, flange_rot: np.ndarray, hand: np.ndarray) -> None:
+    def move_hand(self, flange_pos: np.ndarray, flange_rot: np.ndarray, hand: np.ndarray,
+                  turned_from: np.ndarray | None = None) -> None:  # fmt: skip
         """Put the robot (never an object) at the IK solution of a flange pose with hand
-        joints `hand`, the same solution whatever pose the robot was in."""
-        self.sim.set_robot(self.robot.kinematics.solve_from_afar(hand, flange_pos, flange_rot))
+        joints `hand`, the same solution whatever pose the robot was in. With `turned_from`
+        (a flange orientation), the solution the wrist reaches turning from it in place: the
+        arm branch a chain that turns the wrist between skills stays on (`envs.reorient`)."""
+        kinematics = self.robot.kinematics
+        if turned_from is None:
+            q = kinematics.solve_from_afar(hand, flange_pos, flange_rot)
+        else:
+            q = kinematics.solve_from_afar(hand, flange_pos, turned_from)
+            tips, turn = kinematics.state(q).tips_in_palm, Rotation.from_matrix(flange_rot @ turned_from.T).as_rotvec()
+            for i in range(1, TURN_STEPS + 1):
+                rot = Rotation.from_rotvec(turn * i / TURN_STEPS).as_matrix() @ turned_from
+                for _ in range(3):
+                    q = kinematics.solve(q, flange_pos, rot, tips)
+        self.sim.set_robot(q)
         self.robot.sync_targets()
 
     def run_expert(self, controller: ScriptedController, done: Callable[[], bool], max_steps: int) -> int:

@@ -31,8 +31,10 @@ PALM_DOWN = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
 # Side grasp of the upright bottle: palm facing +x, fingers along +y spread down its
 # height, thumb opposing them across its width, the mouth above the hand and free.
 SIDE_GRASP = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
-# Fingers pointing down (the UR5 home orientation), for touching and wiping from above.
-FINGERS_DOWN = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0], [0.0, 0.0, -1.0]])
+# Fingers pointing down, for touching and wiping from above: the palm-down grasp turned 90
+# deg about y (palm x towards the robot, palm y as in the grasp), so that a chain turns the
+# wrist by a quarter turn between touching and grasping (`envs.reorient`).
+FINGERS_DOWN = np.array([[-1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]])
 # Object centre in the palm frame at grasp (m): 7.2 cm below the palm, so every finger
 # link clears the top of a 4.5 cm tall object by 7 mm, and centred between the preshape's
 # fingertips and thumb tip along the palm z axis.

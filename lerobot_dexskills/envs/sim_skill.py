@@ -13,20 +13,22 @@ primitive task named after the skill and every long-horizon task that uses it
 from __future__ import annotations
 
 import abc
+from collections.abc import Callable
 from typing import TYPE_CHECKING, ClassVar, Literal
 
 import numpy as np
 
+from lerobot_dexskills.envs.reorient import ReorientController, hand_pose
 from lerobot_dexskills.envs.scripted import ScriptedController
 from lerobot_dexskills.sim.scene import OBJECTS, TABLE_TOP
 
 if TYPE_CHECKING:
     from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
 
-# How the hand is held: palm down (grasping from above), fingers down (touching and wiping
-# from above), or palm facing +x beside the upright bottle. The robot state carries no
-# flange orientation, so a chain stays within one; a task's start pose follows its first skill.
-HandPose = Literal["palm_down", "fingers_down", "side"]
+# How the hand is held: grasping (palm down from above; beside the upright bottle, palm
+# facing +x) or fingers down (touching and wiping from above). A task's start pose follows
+# its first skill; a chain turns the wrist between skills that differ (`envs.reorient`).
+HandPose = Literal["palm_down", "fingers_down"]
 AT_REST = 0.01  # object speed below which it is at rest (m/s)
 GRASP_CONTACTS = 3  # fingertips on an object for it to count as held
 POSE_TOL = 0.02  # position tolerance of the pose skills (m)
@@ -96,12 +98,14 @@ def register(cls: type[SimSkill]) -> type[SimSkill]:
 
 class ChainExpert(ScriptedController):
     """The experts of a task's skills in order, each handing over to the next when its
-    goal is met (the task's own goal check, `progress()`, i.e. `skills_done`). `skill`
-    names the skill being executed: what recordings write as `skill.index`."""
+    goal is met (the task's own goal check, `progress()`, i.e. `skills_done`); between
+    skills that hold the hand differently the next expert turns the wrist first
+    (`envs.reorient`). `skill` names the skill being executed: what recordings write as
+    `skill.index`."""
 
     first_phase = "chain"
 
-    def __init__(self, skills: list[SimSkill], progress, rng: np.random.Generator | None = None):
+    def __init__(self, skills: list[SimSkill], progress: Callable[[], int], rng: np.random.Generator | None = None):
         self.skills, self.progress, self.rng = skills, progress, rng
         super().__init__()
 
@@ -117,6 +121,10 @@ class ChainExpert(ScriptedController):
         k = min(self.progress(), len(self.skills) - 1)
         if k != self.k:
             self.k, self.current = k, self.skills[k].expert(self.rng)
+            before, now = self.skills[k - 1].hand if k else self.skills[k].hand, self.skills[k].hand
+            if before != now:  # the wrist turns and the hand reshapes first
+                self.current = ReorientController(hand_pose(before, self.skills[k].obj)[0],
+                                                  *hand_pose(now, self.skills[k].obj), then=self.current, rng=self.rng)  # fmt: skip
         return self.current.act(state, object_pose)
 
     def _act(self, action, ee_pos, contact, pose) -> None:  # act() delegates whole

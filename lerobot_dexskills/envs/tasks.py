@@ -15,9 +15,8 @@ expert's progress.
   started likewise from what its first skill's preceding skills leave (J and M start with
   a grasp, O and T with a lift, H shakes a lifted package).
 
-A task exists when every skill of it exists and all hold the hand the same way: the robot
-state has no flange orientation, so no expert re-orients the hand between skills.
-`episode_length` is 1.5 x the sum of its skills' expert durations (`SimSkill.steps`).
+A task exists when every skill of it exists. `episode_length` is 1.5 x the sum of its skills' expert durations (`SimSkill.steps`, and
+`reorient.STEPS` for each wrist turn between them).
 """
 
 from __future__ import annotations
@@ -29,7 +28,7 @@ import numpy as np
 
 from lerobot_dexskills import skills as taxonomy
 from lerobot_dexskills.envs import grasp_skills, pour_skills, touch_skills  # noqa: F401  (register the skills)
-from lerobot_dexskills.envs import scripted
+from lerobot_dexskills.envs import reorient, scripted
 from lerobot_dexskills.envs.grasp_skills import START_FLANGE, grasp_pose
 from lerobot_dexskills.envs.sim_skill import SIM_SKILLS, ChainExpert, SimSkill
 from lerobot_dexskills.sim.scene import BOTTLE, PACKAGE, SPONGE
@@ -56,8 +55,10 @@ class Task:
         self.name, self.description, self.object_name = name, description, object_name
         self.skills = list(skills)
         self.prep = preceding(skills[0])
-        self.episode_length = math.ceil(1.5 * sum(SIM_SKILLS[s].steps for s in skills))
-        self.hand = SIM_SKILLS[(self.prep or self.skills)[0]].hand
+        hands = [SIM_SKILLS[s].hand for s in [*self.prep, *skills]]
+        turns = sum(a != b for a, b in zip(hands[len(self.prep):], hands[len(self.prep) + 1:], strict=False))
+        self.episode_length = math.ceil(1.5 * (sum(SIM_SKILLS[s].steps for s in skills) + turns * reorient.STEPS))
+        self.hand = hands[0]
 
     def reset(self, env: DexSkillsSimEnv, rng: np.random.Generator) -> None:
         """Place the objects (the task's randomised) and the robot, run the preceding skills'
@@ -87,7 +88,8 @@ class Task:
     def _place_robot(self, env: DexSkillsSimEnv) -> None:
         """The robot's start pose (no contact): the setup pose, or beside the bottle."""
         if self.hand == "fingers_down":
-            env.move_hand(START_FLANGE, scripted.FINGERS_DOWN, scripted.WIPE_HAND)
+            # The arm branch of the palm-down setup pose, which chains turn the wrist back to.
+            env.move_hand(START_FLANGE, scripted.FINGERS_DOWN, scripted.WIPE_HAND, turned_from=scripted.PALM_DOWN)
         elif self.object_name == BOTTLE.name:
             approach = grasp_pose(env, BOTTLE.name) + scripted.SIDE_APPROACH
             env.move_hand(approach + SIDE_START, scripted.SIDE_GRASP, scripted.PRESHAPE)
@@ -122,10 +124,8 @@ def _available() -> dict[str, tuple[str, str, tuple[str, ...]]]:
             out[s.name] = (s.name, SIM_SKILLS[s.name].object_name, (s.name,))
     for letter, t in taxonomy.TASKS.items():
         if all(s in SIM_SKILLS for s in t.skills):
-            hands = {SIM_SKILLS[s].hand for s in [*preceding(t.skills[0]), *t.skills]}
-            if len(hands) == 1:
-                # Names the task, never its skill list (the plan is what a policy must find).
-                out[f"task_{letter.lower()}"] = (f"task {letter} ({t.object})", t.object, t.skills)
+            # Names the task, never its skill list (the plan is what a policy must find).
+            out[f"task_{letter.lower()}"] = (f"task {letter} ({t.object})", t.object, t.skills)
     return out
 
 
