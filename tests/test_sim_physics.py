@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
-from lerobot_dexskills.envs.tasks import TASKS
+from lerobot_dexskills.recording import task_groups
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS
 from lerobot_dexskills.sim.scene import ARM_COLLISION_LINKS, build_model
 
@@ -38,7 +38,7 @@ def quiet_safety_log():
     logging.disable(logging.NOTSET)
 
 
-@pytest.mark.parametrize("task", sorted(TASKS))
+@pytest.mark.parametrize("task", task_groups()["skills"])  # long-horizon tasks: tests/test_sim_chains.py
 def test_expert_succeeds_on_fresh_envs_and_doing_nothing_fails(task):
     for seed in (0, 1, 2):
         env = DexSkillsSimEnv(task, render_mode=None)

@@ -1,0 +1,103 @@
+"""Skills chained in the simulator: start conditions reached by experts, goals judged from the
+state each skill began in, long-horizon tasks counted in order, per-frame ground truth of a
+recorded long-horizon demonstration (real MuJoCo, fresh envs, no mocks)."""
+
+import logging
+
+import numpy as np
+import pytest
+
+from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
+from lerobot_dexskills.envs.tasks import TASKS
+from lerobot_dexskills.recording import record_episode, task_groups
+from lerobot_dexskills.skills import TASKS as TABLE_II
+from lerobot_dexskills.skills import skill
+
+
+@pytest.fixture(autouse=True)
+def quiet_safety_log():
+    logging.disable(logging.WARNING)  # the safety layer logs the scripted squeeze
+    yield
+    logging.disable(logging.NOTSET)
+
+
+def test_tasks_come_from_the_taxonomy():
+    groups = task_groups()
+    for name in groups["long_horizon"]:
+        task, table = TASKS[name], TABLE_II[name.removeprefix("task_").upper()]
+        assert task.skills == list(table.skills) and task.object_name == table.object
+        assert not any(s in task.description for s in task.skills), task.description  # names the task, not its plan
+    for name in groups["skills"]:
+        assert TASKS[name].skills == [name] and TASKS[name].description == name
+    assert {"task_d", "task_h", "task_i", "task_k", "task_m"} <= set(groups["long_horizon"])
+
+
+@pytest.mark.parametrize("task", ["task_k", "task_m", "task_h"])
+def test_long_horizon_expert_meets_every_goal_in_order(task):
+    """skills_done rises by one at a time up to the plan's length; doing nothing meets none."""
+    for seed in (0, 1):
+        env = DexSkillsSimEnv(task, render_mode=None)
+        obs, _ = env.reset(seed=seed)
+        assert env._task.prepared and obs["skills_done"][0] == 0
+        expert, done = env._task.expert(), [0]
+        for _ in range(env._task.episode_length):
+            obs, _, terminated, _, info = env.step(expert.act(obs["agent_pos"], obs["environment_state"]))
+            done.append(int(obs["skills_done"][0]))
+            if terminated:
+                break
+        env.close()
+        assert info["is_success"] and done[-1] == len(TASKS[task].skills), (task, seed, done[-1])
+        assert set(np.diff(done)) <= {0, 1}
+    env = DexSkillsSimEnv(task, render_mode=None)
+    obs, _ = env.reset(seed=0)
+    for _ in range(40):
+        obs, *_ = env.step(np.zeros(18))
+    assert obs["skills_done"][0] == 0
+    env.close()
+
+
+def test_recorded_long_horizon_demonstration_labels_each_frame_with_the_skill_executing():
+    env = DexSkillsSimEnv("task_m", render_mode=None)
+    frames = record_episode(env, "task_m", seed=2)
+    env.close()
+    assert frames is not None
+    labels = [int(f["skill.index"][0]) for f in frames]
+    done = [int(f["observation.skills_done"][0]) for f in frames]
+    plan = [skill(s).index for s in TASKS["task_m"].skills]
+    # Each frame's skill is the plan's skill number `skills_done` (the skill being executed).
+    assert labels == [plan[d] for d in done]
+    assert [labels[0]] + [b for a, b in zip(labels, labels[1:]) if a != b] == plan
+    assert {f["task"] for f in frames} == {"task M (sponge)"}
+
+
+def test_primitive_start_is_reached_by_the_experts_not_teleported():
+    """`place` starts with the package carried forward in the hand, `release` with it placed:
+    the preceding skills' experts ran at reset, fingers on the object, nothing welded."""
+    env = DexSkillsSimEnv("place", render_mode=None)
+    env.reset(seed=4)
+    skill_now = env._task.current
+    assert env._task.prepared and skill_now.held(env, 3) and skill_now.gap(env) > 0.05
+    env.close()
+    env = DexSkillsSimEnv("release", render_mode=None)
+    env.reset(seed=4)
+    skill_now = env._task.current
+    assert env._task.prepared and skill_now.held(env, 2) and skill_now.gap(env) < 0.005
+    env.close()
+
+
+def test_a_goal_is_judged_from_where_its_skill_began():
+    """Shake Up starts with the package lifted (its lift's rise is no stroke): holding it up
+    there meets nothing; Lift with Grasp after Grasp needs 5 cm above the grasp's height."""
+    env = DexSkillsSimEnv("shake_up", render_mode=None)
+    obs, _ = env.reset(seed=5)
+    current = env._task.current
+    assert current.gap(env) > 0.1 and abs(current.raised(env)) < 1e-3
+    for _ in range(30):
+        obs, *_ = env.step(np.zeros(18))
+    assert obs["skills_done"][0] == 0
+    env.close()
+    env = DexSkillsSimEnv("lift_with_grasp", render_mode=None)
+    env.reset(seed=5)
+    current = env._task.current
+    assert current.ref_pos[2] > current.half_height + 0.01  # the grasp left it raised 1 cm
+    env.close()
