@@ -1,8 +1,9 @@
 """Render the middle frame of each `dexskills_sim` task's expert episode into one montage.
 
-Run: `MUJOCO_GL=egl python examples/render_tasks.py [--seed 0] [--output docs/sim_tasks.png]`.
-Each task runs its scripted expert from `reset(seed)` until success (or its episode
-length); the frame half-way through the episode is kept, seen from the scene's two
+Run: `MUJOCO_GL=egl python examples/render_tasks.py [--seed 0] [--tasks reach,pour]
+[--output docs/sim_tasks.png]`. Each task (by default the five of the README's picture)
+runs its scripted expert from `reset(seed)` until success (or its episode length); the
+frame half-way through the episode is kept, seen from the scene's two
 cameras (a column per task: the front camera above, the side camera below), labelled
 with the task name. The README's simulation picture is this script's output.
 """
@@ -22,6 +23,7 @@ from lerobot_dexskills.envs.tasks import TASKS
 
 WIDTH, HEIGHT = 320, 240
 CAMERAS = ("front", "side")  # the scene's cameras (`sim.scene`)
+README_TASKS = ("reach", "grasp", "lift_with_grasp", "wipe_forth", "pour")  # the README's picture
 
 
 def middle_frames(task: str, seed: int) -> list[np.ndarray]:
@@ -62,9 +64,10 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--output", type=Path, default=Path("docs/sim_tasks.png"))
+    parser.add_argument("--tasks", default=",".join(README_TASKS), help=f"comma separated, of {sorted(TASKS)}")
     args = parser.parse_args()
     logging.disable(logging.WARNING)  # the safety layer logs the scripted squeeze
-    sheet = montage({task: middle_frames(task, args.seed) for task in TASKS})
+    sheet = montage({task: middle_frames(task, args.seed) for task in args.tasks.split(",")})
     args.output.parent.mkdir(parents=True, exist_ok=True)
     sheet.save(args.output, optimize=True)
     print(f"wrote {args.output} ({args.output.stat().st_size // 1024} KB)")
