@@ -1,4 +1,4 @@
-"""Pouring: the bottle (or the package holding spheres, task P) tilted over the bowl."""
+"""Pouring: the bottle, holding the spheres, tilted over the bowl."""
 
 from __future__ import annotations
 
@@ -26,6 +26,7 @@ class Pour(SimSkill):
     """At least half of the spheres inside the bowl, the container held by 3 fingertips."""
 
     name, object_name, after, steps = "pour", BOTTLE.name, "lift_with_grasp", 70
+    objects = (BOTTLE.name,)  # the spheres fill the bottle only: task P (the package) does not exist yet
 
     def met(self, env: DexSkillsSimEnv) -> bool:
         return bool(env.fingertips_on(self.obj) >= 3 and spheres_in_bowl(env) >= N_SPHERES / 2)

@@ -207,28 +207,24 @@ class WipeController(ScriptedController):
 
 
 class PourController(ScriptedController):
-    """`pour`: from the bottle held upright (lifted by `SideGraspController`), carry its
-    mouth over the bowl, then tilt it about +y (mouth towards +x) past horizontal, keeping
-    the mouth over the bowl; then hold it there."""
+    """`pour`: from the bottle held (lifted by `SideGraspController`, upright or already
+    tipped towards +x), carry its mouth over the bowl, then tilt it about +y (mouth towards
+    +x) until its axis is `POUR_TILT` past upright, as measured on the bottle, keeping the
+    mouth over the bowl; then hold it there."""
 
     first_phase = "carry"
 
-    def reset(self) -> None:
-        super().reset()
-        self.tilt = 0.0
-
     def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
         axis = Rotation.from_quat(pose[3:7]).as_matrix()[:, 2]
+        tilt = float(np.clip(np.arctan2(axis[0], axis[2]), 0.0, POUR_TILT))  # towards +x
         mouth = pose[:3] + axis * BOTTLE.size[2] / 2
-        height = CARRY_MOUTH_HEIGHT + (POUR_MOUTH_HEIGHT - CARRY_MOUTH_HEIGHT) * self.tilt / POUR_TILT
+        height = CARRY_MOUTH_HEIGHT + (POUR_MOUTH_HEIGHT - CARRY_MOUTH_HEIGHT) * tilt / POUR_TILT
         goal = np.array([*POUR_TARGET, height])
         # The bottle is held firmly: a flange step moves the mouth by about the same step.
         action[:3] = self._toward(mouth, goal)
         if self.phase == "carry" and np.linalg.norm(goal - mouth) < 0.02:
             self.phase = "tilt"
         if self.phase == "tilt":
-            action[4] = min(TILT_STEP, POUR_TILT - self.tilt)
-            self.tilt += action[4]
-            if self.tilt >= POUR_TILT:
+            action[4] = min(TILT_STEP, POUR_TILT - tilt)
+            if tilt >= POUR_TILT - 0.01:
                 self.phase = "hold"
-

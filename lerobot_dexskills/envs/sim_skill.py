@@ -7,7 +7,7 @@ expert's progress. `met()` is called once per control step while the skill runs:
 that need a duration or a distance accumulate it there. The same instance type serves the
 primitive task named after the skill and every long-horizon task that uses it
 (`envs.tasks`). Skill groups register their skills in `SIM_SKILLS` (`envs.grasp_skills`,
-`envs.touch_skills`, `envs.pour_skills`).
+`envs.touch_skills`, `envs.orient_skills`, `envs.pour_skills`).
 """
 
 from __future__ import annotations
@@ -41,6 +41,7 @@ class SimSkill(abc.ABC):
     object_name: ClassVar[str]  # the object of the primitive task named after the skill
     after: ClassVar[str | None] = None  # the skill that naturally precedes it (its primitive task's start)
     hand: ClassVar[HandPose] = "palm_down"
+    objects: ClassVar[tuple[str, ...]] = tuple(o.name for o in OBJECTS)  # the objects it exists for
     steps: ClassVar[int]  # the expert's longest run to the goal over seeds 0-49 (bench_sim_skills)
 
     def __init__(self, object_name: str):

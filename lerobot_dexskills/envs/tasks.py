@@ -15,7 +15,7 @@ expert's progress.
   started likewise from what its first skill's preceding skills leave (J and M start with
   a grasp, O and T with a lift, H shakes a lifted package).
 
-A task exists when every skill of it exists. `episode_length` is 1.5 x the sum of its skills' expert durations (`SimSkill.steps`, and
+A task exists when every skill of it exists for its object. `episode_length` is 1.5 x the sum of its skills' expert durations (`SimSkill.steps`, and
 `reorient.STEPS` for each wrist turn between them).
 """
 
@@ -27,7 +27,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from lerobot_dexskills import skills as taxonomy
-from lerobot_dexskills.envs import grasp_skills, pour_skills, touch_skills  # noqa: F401  (register the skills)
+from lerobot_dexskills.envs import grasp_skills, orient_skills, pour_skills, touch_skills  # noqa: F401  (register the skills)
 from lerobot_dexskills.envs import reorient, scripted
 from lerobot_dexskills.envs.grasp_skills import START_FLANGE, grasp_pose
 from lerobot_dexskills.envs.sim_skill import SIM_SKILLS, ChainExpert, SimSkill
@@ -123,7 +123,7 @@ def _available() -> dict[str, tuple[str, str, tuple[str, ...]]]:
             # A primitive task's description is the skill's name: the one-skill plan policies read.
             out[s.name] = (s.name, SIM_SKILLS[s.name].object_name, (s.name,))
     for letter, t in taxonomy.TASKS.items():
-        if all(s in SIM_SKILLS for s in t.skills):
+        if all(s in SIM_SKILLS and t.object in SIM_SKILLS[s].objects for s in t.skills):
             # Names the task, never its skill list (the plan is what a policy must find).
             out[f"task_{letter.lower()}"] = (f"task {letter} ({t.object})", t.object, t.skills)
     return out

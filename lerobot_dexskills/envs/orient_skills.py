@@ -1,0 +1,125 @@
+"""The in-hand orientation skills: twist (roll the held object with the wrist) and
+vertical_place (set it down standing on its end).
+
+Twist turns the wrist about the flange's own axis (the UR5's last joint): the bottle in its
+side grasp tips its mouth towards +x (away from the robot), an object held palm down rolls
+about x so that its long side stands up. Vertical Place turns the object's long axis
+upright (the bottle's mouth up), as measured on the object, then lowers it onto the table.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from lerobot_dexskills.envs import scripted
+from lerobot_dexskills.envs.sim_skill import AT_REST, SimSkill, register
+from lerobot_dexskills.sim.scene import BOTTLE, OBJECTS, PACKAGE, TABLE_TOP
+
+if TYPE_CHECKING:
+    from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
+
+TWIST_GOAL = np.deg2rad(90.0)  # the roll a twist needs
+TWIST_ANGLE = np.deg2rad(100.0)  # the roll the expert makes
+TWIST_STEP = 0.08  # wrist roll per step (rad)
+UPRIGHT_TOL = np.deg2rad(10.0)  # vertical_place: the long axis this close to vertical
+PLACE_GAP = 0.002  # the expert lowers the object's bottom to this height above the table (m)
+
+
+def twist_axis(obj: str) -> np.ndarray:
+    """The world axis of the wrist roll (the flange's z axis) of the grasp of `obj`."""
+    return np.array([0.0, 1.0, 0.0]) if obj == BOTTLE.name else np.array([1.0, 0.0, 0.0])
+
+
+def long_axis(obj: str) -> tuple[int, float]:
+    """The object axis that stands up when it is placed vertically (the bottle: its z, mouth
+    up) and the object's half length along it (m)."""
+    size = next(o for o in OBJECTS if o.name == obj).size
+    return int(np.argmax(size)), max(size) / 2
+
+
+def upright_error(obj: str, rot: np.ndarray) -> np.ndarray:
+    """Rotation vector (world) that turns the long axis of `obj`, at orientation `rot`, to
+    vertical (the bottle's mouth up; the others either end up, whichever is nearer)."""
+    axis = rot[:, long_axis(obj)[0]]
+    if obj != BOTTLE.name and axis[2] < 0:
+        axis = -axis
+    cross = np.cross(axis, [0.0, 0.0, 1.0])
+    angle = np.arctan2(np.linalg.norm(cross), axis[2])
+    return cross / max(np.linalg.norm(cross), 1e-9) * angle
+
+
+class TwistController(scripted.ScriptedController):
+    """`twist`: roll the wrist `TWIST_ANGLE` about `axis`, the grip unchanged, then hold."""
+
+    first_phase = "roll"
+
+    def __init__(self, rng: np.random.Generator | None = None, axis: np.ndarray = np.zeros(3)):
+        self.axis = axis
+        super().__init__(rng=rng)
+
+    def reset(self) -> None:
+        super().reset()
+        self.rolled = 0.0
+
+    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
+        if self.phase == "roll":
+            step = min(TWIST_STEP, TWIST_ANGLE - self.rolled)
+            action[3:6] = step * self.axis
+            self.rolled += step
+            if self.rolled >= TWIST_ANGLE:
+                self.phase = "hold"
+
+
+class VerticalPlaceController(scripted.ScriptedController):
+    """`vertical_place`: turn the held object's long axis upright (measured on the object),
+    then lower it until its bottom is `PLACE_GAP` above the table."""
+
+    first_phase = "upright"
+
+    def __init__(self, rng: np.random.Generator | None = None, obj: str = BOTTLE.name):
+        self.obj, self.half_length = obj, long_axis(obj)[1]
+        super().__init__(rng=rng)
+
+    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
+        error = upright_error(self.obj, Rotation.from_quat(pose[3:7]).as_matrix())
+        angle = float(np.linalg.norm(error))
+        if self.phase == "upright":
+            action[3:6] = error * min(1.0, TWIST_STEP / max(angle, 1e-9))
+            if angle < 0.5 * UPRIGHT_TOL:
+                self.phase = "lower"
+        if self.phase == "lower":
+            gap = pose[2] - self.half_length - TABLE_TOP
+            action[2] = -min(scripted.LIFT_STEP, max(gap - PLACE_GAP, 0.0))
+
+
+@register
+class Twist(SimSkill):
+    """Rolled at least 90 deg from where it began while held by at least 2 fingertips."""
+
+    name, object_name, after, steps = "twist", PACKAGE.name, "lift_with_grasp", 30
+
+    def met(self, env: DexSkillsSimEnv) -> bool:
+        turned = Rotation.from_matrix(env.object_rot(self.obj) @ self.ref_rot.T).magnitude()
+        return bool(turned >= TWIST_GOAL and self.held(env, 2))
+
+    def expert(self, rng=None) -> scripted.ScriptedController:
+        return TwistController(rng=rng, axis=twist_axis(self.obj))
+
+
+@register
+class VerticalPlace(SimSkill):
+    """Standing on its end on the table: long axis within 10 deg of vertical (the bottle's
+    mouth up), bottom within 5 mm of the table, at rest."""
+
+    name, object_name, after, steps = "vertical_place", BOTTLE.name, "twist", 40
+
+    def met(self, env: DexSkillsSimEnv) -> bool:
+        upright = np.linalg.norm(upright_error(self.obj, env.object_rot(self.obj))) < UPRIGHT_TOL
+        bottom = env.object_pos(self.obj)[2] - long_axis(self.obj)[1] - TABLE_TOP
+        return bool(upright and bottom < 0.005 and self.speed(env) < AT_REST)
+
+    def expert(self, rng=None) -> scripted.ScriptedController:
+        return VerticalPlaceController(rng=rng, obj=self.obj)
