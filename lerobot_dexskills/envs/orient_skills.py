@@ -1,10 +1,11 @@
-"""The in-hand orientation skills: twist (roll the held object with the wrist) and
-vertical_place (set it down standing on its end).
+"""The orientation skills: twist (roll the held object with the wrist), vertical_place (set
+it down standing on its end), pre_rotate and rotate (turn it in place on the table).
 
 Twist turns the wrist about the flange's own axis (the UR5's last joint): the bottle in its
 side grasp tips its mouth towards +x (away from the robot), an object held palm down rolls
 about x so that its long side stands up. Vertical Place turns the object's long axis
 upright (the bottle's mouth up), as measured on the object, then lowers it onto the table.
+Rotate grasps the object where it stands and turns the hand about the vertical through it.
 """
 
 from __future__ import annotations
@@ -15,6 +16,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from lerobot_dexskills.envs import scripted
+from lerobot_dexskills.envs.grasp_skills import PreGrasp
 from lerobot_dexskills.envs.sim_skill import AT_REST, SimSkill, register
 from lerobot_dexskills.sim.scene import BOTTLE, OBJECTS, PACKAGE, TABLE_TOP
 
@@ -26,6 +28,7 @@ TWIST_ANGLE = np.deg2rad(100.0)  # the roll the expert makes
 TWIST_STEP = 0.08  # wrist roll per step (rad)
 UPRIGHT_TOL = np.deg2rad(10.0)  # vertical_place: the long axis this close to vertical
 PLACE_GAP = 0.002  # the expert lowers the object's bottom to this height above the table (m)
+ROTATE_GOAL, ROTATE_ANGLE = np.deg2rad(45.0), np.deg2rad(55.0)  # the yaw a rotate needs, and the expert's turn
 
 
 def twist_axis(obj: str) -> np.ndarray:
@@ -123,3 +126,57 @@ class VerticalPlace(SimSkill):
 
     def expert(self, rng=None) -> scripted.ScriptedController:
         return VerticalPlaceController(rng=rng, obj=self.obj)
+
+
+class RotateController(scripted.GraspController):
+    """`rotate`: close the grasp on the object where it stands (as `grasp` does, without the
+    lift), then turn the hand `ROTATE_ANGLE` about the vertical through the object's centre,
+    so that it turns in place on the table."""
+
+    def __init__(self, rng: np.random.Generator | None = None, side: bool = False):
+        if side:
+            self.rot, self.point, self.approach = scripted.SIDE_GRASP, scripted.BOTTLE_GRASP_POINT, scripted.SIDE_APPROACH
+        super().__init__(rng=rng)
+
+    def reset(self) -> None:
+        super().reset()
+        self.turned = 0.0
+
+    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
+        if self.phase == "lift":  # the grasp has closed: turn instead of lifting
+            self.phase = "turn"
+        if self.phase != "turn":
+            super()._act(action, ee_pos, contact, pose)
+            return
+        step = min(TWIST_STEP, ROTATE_ANGLE - self.turned)
+        action[5] = step
+        # Keep the object's centre where it is: the flange moves on a circle about it.
+        action[:3] = (Rotation.from_rotvec([0.0, 0.0, step]).as_matrix() - np.eye(3)) @ (ee_pos - pose[:3])
+        self.turned += step
+        if self.turned >= ROTATE_ANGLE:
+            self.phase = "hold"
+
+
+@register
+class PreRotate(PreGrasp):
+    """As PreGrasp: the hand at the grasp pose around the object, no contact (Table I's
+    "Pre" of Rotate)."""
+
+    name, object_name = "pre_rotate", BOTTLE.name
+
+
+@register
+class Rotate(SimSkill):
+    """Turned at least 45 deg about the vertical from where it began, fingertips on it
+    (at least 2), still on the table."""
+
+    name, object_name, after, steps = "rotate", BOTTLE.name, "pre_rotate", 40
+
+    def met(self, env: DexSkillsSimEnv) -> bool:
+        rel = env.object_rot(self.obj) @ self.ref_rot.T
+        yaw = abs(np.arctan2(rel[1, 0], rel[0, 0]))
+        on_table = abs(self.raised(env)) < 0.01
+        return bool(yaw >= ROTATE_GOAL and on_table and env.fingertips_on(self.obj) >= 2)
+
+    def expert(self, rng=None) -> scripted.ScriptedController:
+        return RotateController(rng=rng, side=self.obj == BOTTLE.name)
