@@ -22,7 +22,7 @@ from __future__ import annotations
 import logging
 
 import numpy as np
-from lerobot.teleoperators.teleoperator import Teleoperator
+from lerobot_dexskills.teleoperators.base import Ur5AllegroTeleoperator
 from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
 
 from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
@@ -45,7 +45,7 @@ def connected_sim_robot() -> UR5Allegro:
     return robots[0]
 
 
-class DexSkillsExpert(Teleoperator):
+class DexSkillsExpert(Ur5AllegroTeleoperator):
     """The scripted expert of `config.task` (see module docstring)."""
 
     config_class = DexSkillsExpertConfig
@@ -62,32 +62,14 @@ class DexSkillsExpert(Teleoperator):
         self._steps = 0
 
     @property
-    def action_features(self) -> dict[str, type]:
-        return dict.fromkeys(ACTION_KEYS, float)
-
-    @property
-    def feedback_features(self) -> dict:
-        return {}
-
-    @property
     def is_connected(self) -> bool:
         return self._connected
-
-    @property
-    def is_calibrated(self) -> bool:
-        return True
 
     def connect(self, calibrate: bool = True) -> None:
         """Nothing to open: the robot it acts on is found at the first `get_action`."""
         if self._connected:
             raise DeviceAlreadyConnectedError(f"{self} is already connected")
         self._connected = True
-
-    def calibrate(self) -> None:
-        """A scripted expert needs no calibration."""
-
-    def configure(self) -> None:
-        """Nothing to configure beyond the config."""
 
     def _start_attempt(self) -> None:
         if self._env is None:
@@ -110,9 +92,6 @@ class DexSkillsExpert(Teleoperator):
         self._steps += 1
         action = self._expert.act(obs["agent_pos"], obs["environment_state"])
         return dict(zip(ACTION_KEYS, np.asarray(action, dtype=float).tolist(), strict=True))
-
-    def send_feedback(self, feedback: dict) -> None:
-        """A scripted expert takes no feedback."""
 
     def disconnect(self) -> None:
         if not self._connected:

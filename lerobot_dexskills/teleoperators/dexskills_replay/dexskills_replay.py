@@ -16,7 +16,7 @@ import logging
 
 import numpy as np
 from lerobot.datasets import LeRobotDataset
-from lerobot.teleoperators.teleoperator import Teleoperator
+from lerobot_dexskills.teleoperators.base import Ur5AllegroTeleoperator
 from lerobot.utils.constants import ACTION
 from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
 
@@ -44,7 +44,7 @@ def load_actions(config: DexSkillsReplayConfig) -> tuple[np.ndarray, list[int], 
     return np.concatenate(parts), starts, dataset.fps
 
 
-class DexSkillsReplay(Teleoperator):
+class DexSkillsReplay(Ur5AllegroTeleoperator):
     """Replays a dataset's `ur5_allegro` actions (see module docstring)."""
 
     config_class = DexSkillsReplayConfig
@@ -59,20 +59,8 @@ class DexSkillsReplay(Teleoperator):
         self.fps = 0
 
     @property
-    def action_features(self) -> dict[str, type]:
-        return dict.fromkeys(ACTION_KEYS, float)
-
-    @property
-    def feedback_features(self) -> dict:
-        return {}
-
-    @property
     def is_connected(self) -> bool:
         return self.actions is not None
-
-    @property
-    def is_calibrated(self) -> bool:
-        return True
 
     def connect(self, calibrate: bool = True) -> None:
         """Load the dataset's actions (a clear error if they are not the robot's)."""
@@ -82,12 +70,6 @@ class DexSkillsReplay(Teleoperator):
         self.cursor = 0
         logger.info("%s: replaying %d frames (%d episodes) at %d fps from %s", self, len(self.actions),
                     len(self._starts), self.fps, self.config.dataset_root)  # fmt: skip
-
-    def calibrate(self) -> None:
-        """A recording needs no calibration."""
-
-    def configure(self) -> None:
-        """Nothing to configure beyond the config."""
 
     @property
     def finished(self) -> bool:
@@ -105,9 +87,6 @@ class DexSkillsReplay(Teleoperator):
         if self.finished:
             logger.info("%s: replay finished; holding still from now on", self)
         return dict(zip(ACTION_KEYS, action.tolist(), strict=True))
-
-    def send_feedback(self, feedback: dict) -> None:
-        """A recording takes no feedback."""
 
     def disconnect(self) -> None:
         if not self.is_connected:

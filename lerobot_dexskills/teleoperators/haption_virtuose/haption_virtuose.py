@@ -21,7 +21,7 @@ import ctypes.util
 import logging
 
 import numpy as np
-from lerobot.teleoperators.teleoperator import Teleoperator
+from lerobot_dexskills.teleoperators.base import Ur5AllegroTeleoperator
 from lerobot.utils.errors import DeviceAlreadyConnectedError, DeviceNotConnectedError
 
 from lerobot_dexskills.layout import FINGERS, XYZ
@@ -55,7 +55,7 @@ def load_sdk(library: str | None) -> ctypes.CDLL:
     return sdk
 
 
-class HaptionVirtuose(Teleoperator):
+class HaptionVirtuose(Ur5AllegroTeleoperator):
     """Virtuose 6D + HGlove leader (see module docstring)."""
 
     config_class = HaptionVirtuoseConfig
@@ -70,10 +70,6 @@ class HaptionVirtuose(Teleoperator):
         self._flexion: np.ndarray | None = None
 
     @property
-    def action_features(self) -> dict[str, type]:
-        return dict.fromkeys(ACTION_KEYS, float)
-
-    @property
     def feedback_features(self) -> dict[str, type]:
         return dict.fromkeys(FORCE_KEYS, float) if self.config.glove_address else {}
 
@@ -81,15 +77,9 @@ class HaptionVirtuose(Teleoperator):
     def is_connected(self) -> bool:
         return self._arm is not None
 
-    @property
-    def is_calibrated(self) -> bool:
-        return True  # the devices calibrate themselves at power-on
-
     def calibrate(self) -> None:
-        """Nothing: the Virtuose and HGlove calibrate at power-on."""
-
-    def configure(self) -> None:
-        """Nothing: command type and indexing are set with Haption's tools."""
+        """Nothing: the Virtuose and HGlove calibrate at power-on (command type and indexing are
+        set with Haption's tools)."""
 
     def _open(self, address: str) -> int:
         handle = self._sdk.virtOpen(address.encode())
