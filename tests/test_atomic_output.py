@@ -196,3 +196,20 @@ def test_output_has_the_umask_mode(tmp_path):
         os.umask(previous)
     assert (out.stat().st_mode & 0o777) == 0o755
     assert ((out / "primitives").stat().st_mode & 0o777) == 0o755
+
+
+def test_read_only_output_fails_before_the_release_is_read(tmp_path):
+    """On a read-only filesystem (a read-only bind mount in a private mount namespace) the error
+    comes at once, from the output check, not after the whole release was read."""
+    raw = make_release(tmp_path / "raw")
+    (tmp_path / "src").mkdir()
+    (tmp_path / "ro").mkdir()
+    probe = subprocess.run(["unshare", "-m", "true"], capture_output=True)
+    if probe.returncode != 0:
+        pytest.skip(f"no private mount namespace here (unshare -m: {probe.stderr.decode().strip()})")
+    script = (f"mount --bind {tmp_path / 'src'} {tmp_path / 'ro'} && mount -o remount,bind,ro {tmp_path / 'ro'} && "
+              f"exec {' '.join(CONVERT[:2])} {CONVERT[2]!r} convert --raw-dir {raw} --output {tmp_path / 'ro' / 'out'}")
+    run = subprocess.run(["unshare", "-m", "sh", "-c", script], capture_output=True, text=True, timeout=120)
+    err = run.stderr.strip().splitlines()
+    assert run.returncode == 2 and len(err) == 1 and "is not writable" in err[0], run.stderr
+    assert list((tmp_path / "src").iterdir()) == []
