@@ -1,9 +1,9 @@
 """The orientation skills: twist (roll the held object with the wrist), vertical_place (set
 it down standing on its end), pre_rotate and rotate (turn it in place on the table).
 
-Twist turns the wrist about the flange's own axis (the UR5's last joint): the bottle in its
-side grasp tips its mouth towards +x (away from the robot), an object held palm down rolls
-about x so that its long side stands up. Vertical Place turns the object's long axis
+Twist rolls the wrist about the flange's own axis (the UR5's last joint), along which
+fingers and thumb oppose: the bottle in its side grasp tips its mouth towards +x (away
+from the robot), an object held palm down rolls so that its long side stands up. Vertical Place turns the object's long axis
 upright (the bottle's mouth up), as measured on the object, then lowers it onto the table.
 Rotate grasps the object where it stands and turns the hand about the vertical through it.
 """
@@ -26,14 +26,21 @@ if TYPE_CHECKING:
 TWIST_GOAL = np.deg2rad(90.0)  # the roll a twist needs
 TWIST_ANGLE = np.deg2rad(100.0)  # the roll the expert makes
 TWIST_STEP = 0.08  # wrist roll per step (rad)
+TWIST_CLEARANCE = 0.08  # a twist lifts an object resting on the table this far first (m): the roll swings it down
 UPRIGHT_TOL = np.deg2rad(10.0)  # vertical_place: the long axis this close to vertical
 PLACE_GAP = 0.002  # the expert lowers the object's bottom to this height above the table (m)
 ROTATE_GOAL, ROTATE_ANGLE = np.deg2rad(45.0), np.deg2rad(55.0)  # the yaw a rotate needs, and the expert's turn
 
 
-def twist_axis(obj: str) -> np.ndarray:
-    """The world axis of the wrist roll (the flange's z axis) of the grasp of `obj`."""
-    return np.array([0.0, 1.0, 0.0]) if obj == BOTTLE.name else np.array([1.0, 0.0, 0.0])
+def twist_axis(obj: str, flange_rot: np.ndarray | None) -> np.ndarray:
+    """The world axis of the wrist roll: the flange's own axis (along which fingers and
+    thumb oppose), signed so that the bottle's mouth tips towards +x; outside a chain (no
+    flange orientation known), that of the untouched grasp of `obj`."""
+    preferred = np.array([0.0, 1.0, 0.0]) if obj == BOTTLE.name else np.array([1.0, 0.0, 0.0])
+    if flange_rot is None:
+        return preferred
+    axis = flange_rot[:, 2]
+    return axis if axis @ preferred >= 0 else -axis
 
 
 def long_axis(obj: str) -> tuple[int, float]:
@@ -55,19 +62,29 @@ def upright_error(obj: str, rot: np.ndarray) -> np.ndarray:
 
 
 class TwistController(scripted.ScriptedController):
-    """`twist`: roll the wrist `TWIST_ANGLE` about `axis`, the grip unchanged, then hold."""
+    """`twist`: roll the wrist `TWIST_ANGLE` about `axis`, the grip unchanged, then hold; an
+    object still resting on the table is first lifted `TWIST_CLEARANCE` clear of it."""
 
-    first_phase = "roll"
+    first_phase = "clear"
 
-    def __init__(self, rng: np.random.Generator | None = None, axis: np.ndarray = np.zeros(3)):
-        self.axis = axis
+    def __init__(self, rng: np.random.Generator | None = None, obj: str = BOTTLE.name):
+        self.obj, self.half_height = obj, next(o for o in OBJECTS if o.name == obj).size[2] / 2
         super().__init__(rng=rng)
 
     def reset(self) -> None:
         super().reset()
-        self.rolled = 0.0
+        self.rolled, self.top, self.axis = 0.0, None, None
 
     def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
+        if self.axis is None:  # the flange axis as the twist begins: the roll is about it
+            self.axis = twist_axis(self.obj, self.flange_rot)
+        if self.phase == "clear":
+            if self.top is None:
+                low = pose[2] - self.half_height - TABLE_TOP < TWIST_CLEARANCE
+                self.top = ee_pos[2] + (TWIST_CLEARANCE if low else 0.0)
+            action[2] = min(scripted.LIFT_STEP, max(self.top - ee_pos[2], 0.0))
+            if self.top - ee_pos[2] < 0.005:
+                self.phase = "roll"
         if self.phase == "roll":
             step = min(TWIST_STEP, TWIST_ANGLE - self.rolled)
             action[3:6] = step * self.axis
@@ -109,7 +126,7 @@ class Twist(SimSkill):
         return bool(turned >= TWIST_GOAL and self.held(env, 2))
 
     def expert(self, rng=None) -> scripted.ScriptedController:
-        return TwistController(rng=rng, axis=twist_axis(self.obj))
+        return TwistController(rng=rng, obj=self.obj)
 
 
 @register

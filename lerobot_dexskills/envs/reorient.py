@@ -2,9 +2,9 @@
 the wrist turn and hand reshape a teleoperator makes between, e.g., touching a package with
 the fingers pointing down and grasping it palm down (tasks B and K).
 
-The robot state has no flange orientation, so the expert turns from the orientation the
-previous skill's hand pose implies, by rotation-vector steps on the robot's held target,
-after rising clear of the object; the fingertips move (palm frame) to the new hand shape's,
+The robot state has no flange orientation, so the expert turns from the orientation its
+chain has commanded (`sim_skill.ChainExpert`), by rotation-vector steps on the robot's held
+target, after rising clear of the object; the fingertips move (palm frame) to the new hand shape's,
 computed from the observed hand joints by the robot's kinematics.
 """
 
@@ -46,8 +46,9 @@ def tips_in_palm(hand_joints: np.ndarray) -> np.ndarray:
 
 
 class ReorientController(scripted.ScriptedController):
-    """Rise to `CLEAR_HEIGHT`, turn the wrist from `from_rot` to `to_rot` while moving the
-    fingertips to `to_hand`'s, then act as `then` (the next skill's expert)."""
+    """Rise to `CLEAR_HEIGHT`, turn the wrist from `from_rot` (where the chain has it) to
+    `to_rot` while moving the fingertips to `to_hand`'s, then act as `then` (the next
+    skill's expert)."""
 
     first_phase = "rise"
 
@@ -66,6 +67,7 @@ class ReorientController(scripted.ScriptedController):
 
     def act(self, state: np.ndarray, object_pose: np.ndarray) -> np.ndarray:
         if self.phase == "then":
+            self.then.flange_rot = self.flange_rot
             return self.then.act(state, object_pose)
         action = super().act(state, object_pose)
         if self.phase == "turn":

@@ -92,6 +92,9 @@ class ScriptedController(abc.ABC):
 
     def __init__(self, max_ee_step_m: float = 0.02, rng: np.random.Generator | None = None):
         self.rng = rng
+        # The flange orientation its chain has commanded (`envs.sim_skill.ChainExpert` sets it
+        # before each act; None outside a chain): the state does not observe it.
+        self.flange_rot: np.ndarray | None = None
         self.max_step = max_ee_step_m * (rng.uniform(0.7, 1.0) if rng is not None else 1.0)
         self.reset()
 

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, ClassVar, Literal
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from lerobot_dexskills.envs.reorient import ReorientController, hand_pose
 from lerobot_dexskills.envs.scripted import ScriptedController
@@ -101,14 +102,19 @@ class ChainExpert(ScriptedController):
     """The experts of a task's skills in order, each handing over to the next when its
     goal is met (the task's own goal check, `progress()`, i.e. `skills_done`); between
     skills that hold the hand differently the next expert turns the wrist first
-    (`envs.reorient`). `skill` names the skill being executed: what recordings write as
+    (`envs.reorient`). The robot state has no flange orientation: the chain integrates the
+    rotations it commands from `flange_rot` (where the hand started) and hands the result
+    to each expert (`ScriptedController.flange_rot`), as a teleoperator knows how their
+    wrist is turned. `skill` names the skill being executed: what recordings write as
     `skill.index`."""
 
     first_phase = "chain"
 
-    def __init__(self, skills: list[SimSkill], progress: Callable[[], int], rng: np.random.Generator | None = None):
+    def __init__(self, skills: list[SimSkill], progress: Callable[[], int], flange_rot: np.ndarray,
+                 rng: np.random.Generator | None = None):  # fmt: skip
         self.skills, self.progress, self.rng = skills, progress, rng
         super().__init__()
+        self.flange_rot = np.array(flange_rot, dtype=float)
 
     def reset(self) -> None:
         super().reset()
@@ -124,9 +130,12 @@ class ChainExpert(ScriptedController):
             self.k, self.current = k, self.skills[k].expert(self.rng)
             before, now = self.skills[k - 1].hand if k else self.skills[k].hand, self.skills[k].hand
             if before != now:  # the wrist turns and the hand reshapes first
-                self.current = ReorientController(hand_pose(before, self.skills[k].obj)[0],
-                                                  *hand_pose(now, self.skills[k].obj), then=self.current, rng=self.rng)  # fmt: skip
-        return self.current.act(state, object_pose)
+                self.current = ReorientController(self.flange_rot, *hand_pose(now, self.skills[k].obj),
+                                                  then=self.current, rng=self.rng)  # fmt: skip
+        self.current.flange_rot = self.flange_rot
+        action = self.current.act(state, object_pose)
+        self.flange_rot = Rotation.from_rotvec(action[3:6]).as_matrix() @ self.flange_rot
+        return action
 
     def _act(self, action, ee_pos, contact, pose) -> None:  # act() delegates whole
         raise NotImplementedError

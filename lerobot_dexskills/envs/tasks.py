@@ -75,13 +75,19 @@ class Task:
         self._place_robot(env)
         self._expert_seed = int(rng.integers(2**31))
         prep_rng = np.random.default_rng(int(rng.integers(2**31)))
-        self.prepared = True  # whether every preceding skill met its goal (else the start is off)
-        for name in self.prep:
-            skill = SIM_SKILLS[name](self.object_name)
-            skill.begin(env)
-            budget = 2 * skill.steps
-            self.prepared &= env.run_expert(skill.expert(prep_rng), lambda skill=skill: skill.met(env), budget) < budget
-        self.chain: list[SimSkill] = [SIM_SKILLS[s](self.object_name) for s in self.skills]
+        self._flange_rot = reorient.hand_pose(self.hand, self.object_name)[0]
+        if self.prep:  # the preceding skills' chain, judged as an episode's is
+            self._begin_chain(env, self.prep)
+            expert = ChainExpert(self.chain, lambda: self.skills_done, self._flange_rot, prep_rng)
+            budget = 2 * sum(SIM_SKILLS[s].steps for s in self.prep)
+            self.prepared = env.run_expert(expert, lambda: self.is_success(env), budget) < budget
+            self._flange_rot = expert.flange_rot
+        else:
+            self.prepared = True  # whether every preceding skill met its goal (else the start is off)
+        self._begin_chain(env, self.skills)
+
+    def _begin_chain(self, env: DexSkillsSimEnv, names: list[str]) -> None:
+        self.chain: list[SimSkill] = [SIM_SKILLS[s](self.object_name) for s in names]
         self.skills_done = 0
         self.chain[0].begin(env)
 
@@ -112,7 +118,7 @@ class Task:
     def expert(self) -> ChainExpert:
         """The scripted expert of this episode (call after reset): the skills' experts in
         order, each handing over when its goal is met; `.skill` names the one executing."""
-        return ChainExpert(self.chain, lambda: self.skills_done, np.random.default_rng(self._expert_seed))
+        return ChainExpert(self.chain, lambda: self.skills_done, self._flange_rot, np.random.default_rng(self._expert_seed))
 
 
 def _available() -> dict[str, tuple[str, str, tuple[str, ...]]]:
