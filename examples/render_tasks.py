@@ -49,14 +49,18 @@ def middle_frames(task: str, seed: int) -> list[np.ndarray]:
     return frames
 
 
-def montage(frames: dict[str, list[np.ndarray]]) -> Image.Image:
-    """A column per task (its frames top to bottom), each tile labelled with the task."""
-    sheet = Image.new("RGB", (len(frames) * WIDTH, len(CAMERAS) * HEIGHT), "white")
-    for col, (task, views) in enumerate(frames.items()):
+def montage(frames: dict[str, list[np.ndarray]], columns: int | None = None) -> Image.Image:
+    """A column per task (its frames top to bottom), each tile labelled with the task; at most
+    `columns` tasks side by side, further ones on bands below."""
+    columns = columns or len(frames)
+    bands = -(-len(frames) // columns)
+    sheet = Image.new("RGB", (min(columns, len(frames)) * WIDTH, bands * len(CAMERAS) * HEIGHT), "white")
+    for k, (task, views) in enumerate(frames.items()):
+        band, col = divmod(k, columns)
         for row, frame in enumerate(views):
             tile = Image.fromarray(frame)
             ImageDraw.Draw(tile).text((8, 6), task, fill="white")
-            sheet.paste(tile, (col * WIDTH, row * HEIGHT))
+            sheet.paste(tile, (col * WIDTH, (band * len(CAMERAS) + row) * HEIGHT))
     return sheet
 
 
@@ -65,9 +69,10 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--output", type=Path, default=Path("docs/sim_tasks.png"))
     parser.add_argument("--tasks", default=",".join(README_TASKS), help=f"comma separated, of {sorted(TASKS)}")
+    parser.add_argument("--columns", type=int, help="tasks side by side (default: all in one band)")
     args = parser.parse_args()
     logging.disable(logging.WARNING)  # the safety layer logs the scripted squeeze
-    sheet = montage({task: middle_frames(task, args.seed) for task in args.tasks.split(",")})
+    sheet = montage({task: middle_frames(task, args.seed) for task in args.tasks.split(",")}, args.columns)
     args.output.parent.mkdir(parents=True, exist_ok=True)
     sheet.save(args.output, optimize=True)
     print(f"wrote {args.output} ({args.output.stat().st_size // 1024} KB)")

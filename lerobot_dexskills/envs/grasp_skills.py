@@ -135,7 +135,7 @@ class ReleaseController(scripted.ScriptedController):
 class Reach(SimSkill):
     """Flange within 3 cm of the pre-grasp pose (above the object, the bottle: beside it), no contact."""
 
-    name, object_name, steps = "reach", SPONGE.name, 10
+    name, object_name, steps = "reach", SPONGE.name, 8
 
     def met(self, env: DexSkillsSimEnv) -> bool:
         goal = grasp_pose(env, self.obj) + grasp_controller(self.obj, None).approach
@@ -149,7 +149,7 @@ class Reach(SimSkill):
 class PreGrasp(SimSkill):
     """Flange within 2 cm of the grasp pose (fingers around the object), no contact."""
 
-    name, object_name, after, steps = "pre_grasp", PACKAGE.name, "reach", 10
+    name, object_name, after, steps = "pre_grasp", PACKAGE.name, "reach", 6
 
     def met(self, env: DexSkillsSimEnv) -> bool:
         return bool(np.linalg.norm(env.flange_pos() - grasp_pose(env, self.obj)) < POSE_TOL and self.free(env))
@@ -162,7 +162,7 @@ class PreGrasp(SimSkill):
 class Grasp(SimSkill):
     """At least 3 fingertips on the object and the object raised 1 cm (it follows the hand)."""
 
-    name, object_name, after, steps = "grasp", PACKAGE.name, "pre_grasp", 20
+    name, object_name, after, steps = "grasp", PACKAGE.name, "pre_grasp", 22
 
     def met(self, env: DexSkillsSimEnv) -> bool:
         return bool(self.held(env) and self.raised(env) > 0.01)
@@ -175,7 +175,7 @@ class Grasp(SimSkill):
 class LiftWithGrasp(SimSkill):
     """Raised at least 5 cm with at least 3 fingertips on it, so for 1 s (20 steps)."""
 
-    name, object_name, after, steps = "lift_with_grasp", PACKAGE.name, "grasp", 30
+    name, object_name, after, steps = "lift_with_grasp", PACKAGE.name, "grasp", 23
 
     def begin(self, env: DexSkillsSimEnv) -> None:
         super().begin(env)
@@ -194,7 +194,7 @@ class LiftWithGrasp(SimSkill):
 class TransportForward(SimSkill):
     """Moved at least 10 cm along +x, off the table (bottom 1 cm above it) and held."""
 
-    name, object_name, after, steps = "transport_forward", PACKAGE.name, "lift_with_grasp", 15
+    name, object_name, after, steps = "transport_forward", PACKAGE.name, "lift_with_grasp", 6
 
     def met(self, env: DexSkillsSimEnv) -> bool:
         moved = env.object_pos(self.obj)[0] - self.ref_pos[0]
@@ -209,7 +209,7 @@ class Place(SimSkill):
     """Flat on the table (bottom within 5 mm of it, tilt < 10 deg), still held, at rest:
     opening the hand drops it less than 1 cm."""
 
-    name, object_name, after, steps = "place", PACKAGE.name, "transport_forward", 25
+    name, object_name, after, steps = "place", PACKAGE.name, "transport_forward", 21
 
     def met(self, env: DexSkillsSimEnv) -> bool:
         flat = self.gap(env) < 0.005 and self.tilt(env) < np.deg2rad(10)
@@ -223,7 +223,7 @@ class Place(SimSkill):
 class Release(SimSkill):
     """No fingertip on anything and the object at rest."""
 
-    name, object_name, after, steps = "release", PACKAGE.name, "place", 15
+    name, object_name, after, steps = "release", PACKAGE.name, "place", 31
 
     def met(self, env: DexSkillsSimEnv) -> bool:
         return bool(self.free(env) and self.speed(env) < AT_REST)
@@ -236,7 +236,7 @@ class Release(SimSkill):
 class SetupPosition(SimSkill):
     """Flange within 2 cm of the setup pose, no contact."""
 
-    name, object_name, after, steps = "setup_position", PACKAGE.name, "release", 20
+    name, object_name, after, steps = "setup_position", PACKAGE.name, "release", 21
 
     def met(self, env: DexSkillsSimEnv) -> bool:
         return bool(np.linalg.norm(env.flange_pos() - START_FLANGE) < POSE_TOL and self.free(env))
@@ -250,7 +250,7 @@ class Shake(SimSkill):
     (up or down) and back within 2 cm, held by at least 2 fingertips throughout."""
 
     direction: float
-    object_name, after, steps = PACKAGE.name, "lift_with_grasp", 30
+    object_name, after, steps = PACKAGE.name, "lift_with_grasp", 18
 
     def begin(self, env: DexSkillsSimEnv) -> None:
         super().begin(env)

@@ -119,7 +119,7 @@ class VerticalPlaceController(scripted.ScriptedController):
 class Twist(SimSkill):
     """Rolled at least 90 deg from where it began while held by at least 2 fingertips."""
 
-    name, object_name, after, steps = "twist", PACKAGE.name, "lift_with_grasp", 30
+    name, object_name, after, steps = "twist", PACKAGE.name, "lift_with_grasp", 29
 
     def met(self, env: DexSkillsSimEnv) -> bool:
         turned = Rotation.from_matrix(env.object_rot(self.obj) @ self.ref_rot.T).magnitude()
@@ -134,7 +134,7 @@ class VerticalPlace(SimSkill):
     """Standing on its end on the table: long axis within 10 deg of vertical (the bottle's
     mouth up), bottom within 5 mm of the table, at rest."""
 
-    name, object_name, after, steps = "vertical_place", BOTTLE.name, "twist", 40
+    name, object_name, after, steps = "vertical_place", BOTTLE.name, "twist", 39
 
     def met(self, env: DexSkillsSimEnv) -> bool:
         upright = np.linalg.norm(upright_error(self.obj, env.object_rot(self.obj))) < UPRIGHT_TOL
@@ -187,7 +187,7 @@ class Rotate(SimSkill):
     """Turned at least 45 deg about the vertical from where it began, fingertips on it
     (at least 2), still on the table."""
 
-    name, object_name, after, steps = "rotate", BOTTLE.name, "pre_rotate", 40
+    name, object_name, after, steps = "rotate", BOTTLE.name, "pre_rotate", 45
 
     def met(self, env: DexSkillsSimEnv) -> bool:
         rel = env.object_rot(self.obj) @ self.ref_rot.T

@@ -25,7 +25,7 @@ TURN_STEP = 0.08  # wrist rotation per step (rad)
 TIP_STEP = 0.008  # fingertip travel per step towards the new hand shape (m)
 TIP_TOL = 0.004  # the reshape is done when every fingertip is this close (m)
 RESHAPE_STEPS = 20  # ... or this many steps after the turn (the IK may settle a few mm off)
-STEPS = 45  # the longest rise, turn and reshape (bench_sim_skills), for episode lengths
+STEPS = 45  # rise, turn and reshape: at most 42 steps measured (bench_sim_skills: pre_grasp after a touch), for episode lengths
 
 
 def hand_pose(hand: str, object_name: str) -> tuple[np.ndarray, np.ndarray]:

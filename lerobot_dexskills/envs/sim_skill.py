@@ -43,7 +43,7 @@ class SimSkill(abc.ABC):
     after: ClassVar[str | None] = None  # the skill that naturally precedes it (its primitive task's start)
     hand: ClassVar[HandPose] = "palm_down"
     objects: ClassVar[tuple[str, ...]] = tuple(o.name for o in OBJECTS)  # the objects it exists for
-    steps: ClassVar[int]  # the expert's longest run to the goal over seeds 0-49 (bench_sim_skills)
+    steps: ClassVar[int]  # its expert's longest run to the goal in any task (bench_sim_skills, 50 seeds)
 
     def __init__(self, object_name: str):
         self.obj = object_name
