@@ -64,7 +64,8 @@ Per frame, at 20 fps (the release's observation layout, computed by `lerobot_dex
 - `observation.skills_done` (1): how many of the task's skills have their goal met (0/1 for a skill).
 - `action` (18): `[ΔEE (6), ΔFingertip (4x3)]` as the `ur5_allegro` robot sent it, after its safety limits.
 - `skill.index`: 0-based paper index of the skill the expert is executing.
-- `task`: the env's task description (a primitive task's skill snake_case name)."""
+- `task`: the env's task description (a primitive task's skill snake_case name, a long-horizon
+  task's name, e.g. `task K (package)`)."""
 
 
 def task_groups() -> dict[str, list[str]]:

@@ -44,8 +44,8 @@ class DexSkillsSimEnvConfig(EnvConfig):
     task: str | None = "lift_with_grasp"
     # Control rate (Hz): the release's 20 Hz.
     fps: int = FPS
-    # Episode length in control steps, for every task; None: each task's own (1.5 x its expert's
-    # longest episode, `envs.tasks`). Eval reads it as `_max_episode_steps`.
+    # Episode length in control steps, for every task; None: each task's own (1.5 x its skills'
+    # expert durations, `envs.tasks`). Eval reads it as `_max_episode_steps`.
     episode_length: int | None = None
     # LeRobot's eval always renders: "rgb_array" (needs MUJOCO_GL=egl headless).
     render_mode: str = "rgb_array"
