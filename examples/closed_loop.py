@@ -7,8 +7,10 @@
 2. `dexskills train` (LeRobot's training loop) on it: the segmenter as for the release, the skill
    bank acting with the robot's 18-d action: DIR/train/checkpoints/last/pretrained_model.
 3. One demonstration of each long-horizon task the simulator has (seeds from DEMO_SEED, never
-   used for training), segmented by `dexskills segment`: a plan per task (DIR/plans.json), scored
-   against the demonstration's ground truth (DIR/segmentation).
+   used for training; the first of DEMO_ATTEMPTS seeds the expert succeeds on), segmented by
+   `dexskills segment`: a plan per task (DIR/plans.json), scored against the demonstration's
+   ground truth (DIR/segmentation). A task whose expert failed every attempt has no plan: (c)
+   scores 0 there and results.json lists it under "undemonstrated".
 4. Execution in LeRobot's evaluation loop (`eval_policy_all`, rendering off) on seeds from S,
    disjoint from every recording seed: (a) oracle plan + oracle transitions, (b) oracle plan +
    automatic transitions, (c) segmented plan + automatic transitions, (d) each skill alone, beside
@@ -39,7 +41,8 @@ from lerobot_dexskills.skills import SKILLS
 from lerobot_dexskills.training import recommended_train_args
 
 TRAIN_SEED = 0  # recording seeds of the primitives: TRAIN_SEED .. TRAIN_SEED + N - 1
-DEMO_SEED = 100_000  # the one demonstration per long-horizon task
+DEMO_SEED = 100_000  # the one demonstration per long-horizon task: the first success of seeds from here
+DEMO_ATTEMPTS = 3
 EVAL_SEED = 200_000  # evaluation seeds start here by default
 METHODS = {  # name -> (plans, transition)
     "oracle_plan_oracle_transitions": ("oracle", "oracle"),
@@ -67,6 +70,15 @@ def expert_success(tasks: list[str], seeds: range) -> dict[str, float]:
     return rates
 
 
+def first_demonstrations(dataset: Path) -> dict[str, int]:
+    """Each task description's first recorded episode (its one demonstration)."""
+    episodes = pd.concat([pd.read_parquet(p) for p in sorted((dataset / "meta" / "episodes").glob("*/*.parquet"))])
+    first: dict[str, int] = {}
+    for e, tasks in sorted(zip(episodes["episode_index"], episodes["tasks"])):
+        first.setdefault(list(tasks)[0], int(e))
+    return first
+
+
 def segmented_plans(predictions: Path, dataset: Path) -> dict[str, list[str]]:
     """Each demonstration's plan (`plan_from_labels` of its predicted skills), keyed by its task
     description (the episode's `task` in the dataset), as `--policy.plans` reads them."""
@@ -91,12 +103,15 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, help="demonstrations per skill (default 40, quick 10)")
     parser.add_argument("--eval-episodes", type=int, help="evaluation episodes per task and method (default 20, quick 5)")
     parser.add_argument("--epochs", type=int, help="training passes over the primitives (default 30, quick 8)")
+    parser.add_argument("--batch-size", type=int, help="evaluation envs run together (LeRobot's vectorised envs; "
+                        "default: all of a task's evaluation episodes at once)")
     args = parser.parse_args()
     out = Path(args.output)
     n_demos = args.episodes or (10 if args.quick else 40)
     n_eval = args.eval_episodes or (5 if args.quick else 20)
     epochs = args.epochs or (8 if args.quick else 30)
     eval_seeds = range(args.eval_seed_start, args.eval_seed_start + n_eval)
+    batch = args.batch_size or n_eval
     held_out = range(min(DEMO_SEED, eval_seeds.start), max(DEMO_SEED + 1, eval_seeds.stop))
     if eval_seeds.start < TRAIN_SEED + n_demos:
         raise SystemExit(f"--eval-seed-start {eval_seeds.start} overlaps the recording seeds {TRAIN_SEED}..{TRAIN_SEED + n_demos - 1}")
@@ -120,26 +135,32 @@ def main() -> None:
     if long_horizon:
         t = time.perf_counter()
         demos = out / "sim" / "demonstrations"
-        record(long_horizon, 1, DEMO_SEED, demos, overwrite=True, held_out=eval_seeds)
+        record(long_horizon, DEMO_ATTEMPTS, DEMO_SEED, demos, overwrite=True, held_out=eval_seeds)
+        first = first_demonstrations(demos)  # task description -> episode index: the one demonstration
         seg = out / "segmentation"
-        step("segment", "--policy", str(ckpt), "--dataset", str(demos), "--output", str(seg))
-        step("evaluate", "--policy", str(ckpt), "--dataset", str(demos), "--output", str(seg))
+        keys = ",".join(f"episode_{i}" for i in first.values())
+        step("segment", "--policy", str(ckpt), "--dataset", str(demos), "--episodes", keys, "--output", str(seg))
+        step("evaluate", "--policy", str(ckpt), "--dataset", str(demos), "--episodes", keys, "--output", str(seg))
         results["segmentation"] = {k: json.loads((seg / "metrics.json").read_text())["pooled"][k]
                                    for k in ("accuracy", "mean_iou", "edit", "f1@50")}
         segmented = segmented_plans(seg / "predictions.parquet", demos)
         oracle = {make_task(t_).description: list(make_task(t_).skills) for t_ in long_horizon}
         plan_files = {"oracle": write_plans(out / "oracle_plans.json", oracle), "segmented": write_plans(out / "plans.json", segmented)}
+        demonstrated = [t_ for t_ in long_horizon if make_task(t_).description in first]
+        results["undemonstrated"] = [t_ for t_ in long_horizon if t_ not in demonstrated]  # every expert attempt failed
         timings["demonstrate + segment"] = time.perf_counter() - t
         for name, (plans, transition) in METHODS.items():
             t = time.perf_counter()
-            res = evaluate_in_sim(ckpt, long_horizon, n_episodes=n_eval, start_seed=eval_seeds.start, output=out / "eval" / name,
-                                  policy_overrides={"mode": "plan", "transition": transition, "plans": str(plan_files[plans])})
-            results["methods"][name] = {"per_task": res["per_task"], "mean": res["mean"]}
+            tasks = long_horizon if plans == "oracle" else demonstrated
+            res = evaluate_in_sim(ckpt, tasks, n_episodes=n_eval, start_seed=eval_seeds.start, output=out / "eval" / name,
+                                  batch_size=batch, policy_overrides={"mode": "plan", "transition": transition, "plans": str(plan_files[plans])})
+            per_task = {t_: res["per_task"].get(t_, 0.0) for t_ in long_horizon}  # no demonstration: no plan, no success
+            results["methods"][name] = {"per_task": per_task, "mean": float(np.mean(list(per_task.values())))}
             timings[name] = time.perf_counter() - t
 
     t = time.perf_counter()
     bank = evaluate_in_sim(ckpt, skills, n_episodes=n_eval, start_seed=eval_seeds.start, output=out / "eval" / "skills_alone",
-                           policy_overrides={"mode": "plan", "transition": "auto"})
+                           batch_size=batch, policy_overrides={"mode": "plan", "transition": "auto"})
     results["per_skill"] = {"bank": bank["per_task"], "expert": expert_success(skills, eval_seeds)}
     timings["skills alone (bank + expert)"] = time.perf_counter() - t
     results["timings_s"] = timings
