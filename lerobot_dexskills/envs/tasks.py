@@ -76,14 +76,13 @@ class Task:
         self._expert_seed = int(rng.integers(2**31))
         prep_rng = np.random.default_rng(int(rng.integers(2**31)))
         self._flange_rot = reorient.hand_pose(self.hand, self.object_name)[0]
+        self.prepared = True  # whether every preceding skill met its goal (else the start is off)
         if self.prep:  # the preceding skills' chain, judged as an episode's is
             self._begin_chain(env, self.prep)
             expert = ChainExpert(self.chain, lambda: self.skills_done, self._flange_rot, prep_rng)
             budget = 2 * sum(SIM_SKILLS[s].steps for s in self.prep)
             self.prepared = env.run_expert(expert, lambda: self.is_success(env), budget) < budget
-            self._flange_rot = expert.flange_rot
-        else:
-            self.prepared = True  # whether every preceding skill met its goal (else the start is off)
+            self._flange_rot = expert.flange_rot  # where the chain left the wrist
         self._begin_chain(env, self.skills)
 
     def _begin_chain(self, env: DexSkillsSimEnv, names: list[str]) -> None:
