@@ -58,6 +58,7 @@ well-defined stand-in whose values differ from the release's.
 
 from __future__ import annotations
 
+import logging
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
@@ -83,6 +84,8 @@ from lerobot_dexskills.layout import (
     STATE_HAND_JOINTS,
     STATE_TACTILE_NORM,
 )
+
+logger = logging.getLogger(__name__)
 
 Convention = Literal["release", "physical"]
 LAG = 6  # samples between the two poses a velocity compares
@@ -307,10 +310,31 @@ class HapticFeatureExtractor:
     def __init__(self, convention: Convention = "release") -> None:
         self.convention: Convention = convention
         self._history: deque[RawSignals] = deque(maxlen=LAG + 1)
+        self.faults = 0  # samples with a non-finite reading, held at the last finite one
 
     def reset(self) -> None:
         """Forget the history: the next sample starts a new recording."""
         self._history.clear()
+
+    def _held(self, frame: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """The sample with non-finite readings (a sensor glitch) replaced by the last sample's
+        values, counted in `faults`: online, a glitch must not stop the robot. With no earlier
+        sample there is nothing safe to hold: a clear error."""
+        out, bad = {}, []
+        for name in _SHAPES:
+            value = np.array(frame[name], dtype=np.float64)
+            finite = np.isfinite(value)
+            if not finite.all():
+                if not self._history:
+                    raise ValueError(f"{name}: the first sample of a recording has NaN/inf readings; "
+                                     "there is no earlier reading to hold")
+                value = np.where(finite, value, getattr(self._history[-1], name)[0])
+                bad.append(name)
+            out[name] = value
+        if bad:
+            self.faults += 1
+            logger.warning("haptic features: non-finite %s; holding the last finite reading", ", ".join(bad))
+        return out
 
     def step(self, frame: Mapping[str, np.ndarray] | RawSignals) -> tuple[np.ndarray, np.ndarray]:
         """Add one sample (RawSignals field names -> per-sample arrays, or a RawSignals of
@@ -323,7 +347,7 @@ class HapticFeatureExtractor:
             missing = set(_SHAPES) - set(frame)
             if missing:
                 raise ValueError(f"step: frame lacks {sorted(missing)}")
-            sample = RawSignals(**{name: np.asarray(frame[name])[None] for name in _SHAPES})
+            sample = RawSignals(**{name: value[None] for name, value in self._held(frame).items()})
         sample = _canonical(sample)
         self._history.append(sample)
         state, feat = _features(sample, self._history[0], self.convention)

@@ -223,3 +223,27 @@ def test_layout_version_is_stamped_and_checked() -> None:
                                  (("observation.state", 27), ("observation.haptic_features", 83))}
         config.output_features = {"action": PolicyFeature(FeatureType.ACTION, (18,))}
         DexSkillsPolicy(config, dataset_meta=Meta())
+
+
+def test_online_sensor_glitch_holds_the_last_reading() -> None:
+    """A NaN reading mid-recording is held at the last finite one (a fault), as if the sensor had
+    repeated itself; on the first sample there is nothing to hold: a clear error."""
+    raw = synthetic()
+    names = list(RawSignals.__dataclass_fields__)
+    frames = [{n: getattr(raw, n)[t].copy() for n in names} for t in range(10)]
+    expected = [{n: v.copy() for n, v in f.items()} for f in frames]
+    frames[5]["tactile_norm"][2] = np.nan
+    frames[5]["hand_joints"][:] = np.inf
+    expected[5]["tactile_norm"][2] = frames[4]["tactile_norm"][2]
+    expected[5]["hand_joints"] = frames[4]["hand_joints"]
+    glitchy, clean = HapticFeatureExtractor(), HapticFeatureExtractor()
+    for f, e in zip(frames, expected):
+        s, feat = glitchy.step(f)
+        s0, feat0 = clean.step(e)
+        assert np.isfinite(s).all() and np.isfinite(feat).all()
+        np.testing.assert_array_equal(s, s0)
+        np.testing.assert_array_equal(feat, feat0)
+    assert glitchy.faults == 1 and clean.faults == 0
+    first = {**frames[0], "ee_pos": np.full(3, np.nan)}
+    with pytest.raises(ValueError, match="ee_pos: the first sample of a recording has NaN"):
+        HapticFeatureExtractor().step(first)
