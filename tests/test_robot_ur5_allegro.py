@@ -152,3 +152,17 @@ def test_huge_action_is_capped_not_zeroed(robot):
 def test_non_finite_or_boolean_safety_limits_are_refused(field, value):
     with pytest.raises(ValueError, match=field.split("_")[0] if field.startswith("workspace") else field):
         UR5AllegroConfig(**{field: value})
+
+
+def test_an_ik_jump_is_capped_per_step(robot, monkeypatch, caplog):
+    """Near a singularity the damped IK can answer a small end-effector step with a large joint
+    jump: the joint targets move at most the per-step caps."""
+    before = robot._q_target.copy()
+    jump = before + np.r_[np.full(6, 2.0), np.full(16, -1.0)]
+    monkeypatch.setattr(robot.kinematics, "solve", lambda q, *a: jump)
+    with caplog.at_level(logging.WARNING):
+        robot.send_action(dict.fromkeys(ACTION_KEYS, 0.0))
+    step = robot._q_target - before
+    np.testing.assert_allclose(step[:6], robot.config.max_arm_joint_step_rad)
+    np.testing.assert_allclose(step[6:], -robot.config.max_hand_joint_step_rad)
+    assert "per-step cap" in caplog.text

@@ -39,6 +39,11 @@ class UR5AllegroConfig(RobotConfig):
     max_ee_step_rad: float = 0.1
     # Largest fingertip translation per step and fingertip (m); clipped above.
     max_fingertip_step_m: float = 0.01
+    # Largest joint-target change per step (rad): the damped IK can jump near a singularity
+    # even for a small end-effector step. Arm: the UR5's 3.14 rad/s joint speed at 20 Hz;
+    # hand: twice the fingertip cap's joint motion, so only jumps are caught.
+    max_arm_joint_step_rad: float = 0.157
+    max_hand_joint_step_rad: float = 0.4
     # Workspace box for the end-effector (flange) position in the base frame (m):
     # targets outside are clipped onto it.
     workspace_min: tuple[float, float, float] = (0.15, -0.6, 0.05)
@@ -75,7 +80,8 @@ class UR5AllegroConfig(RobotConfig):
             raise ValueError("ur5_allegro backend='hardware' needs `ur5_host` (the UR5 controller IP)")
         if self.fps <= 0:
             raise ValueError(f"ur5_allegro fps must be positive, got {self.fps}")
-        positive = ("max_ee_step_m", "max_ee_step_rad", "max_fingertip_step_m", "max_fingertip_force_n",
+        positive = ("max_ee_step_m", "max_ee_step_rad", "max_fingertip_step_m", "max_arm_joint_step_rad",
+                    "max_hand_joint_step_rad", "max_fingertip_force_n",
                     "max_push_force_n", "push_onset_n", "push_compliance_m_per_n", "tactile_saturation_n", "tactile_cutoff_hz",
                     "contact_threshold_n")  # fmt: skip
         for name in positive:

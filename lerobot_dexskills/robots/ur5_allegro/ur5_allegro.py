@@ -284,7 +284,13 @@ class UR5Allegro(Robot):
             delta[0:3] = ee_pos - k.ee_pos
         ee_rot = Rotation.from_rotvec(delta[3:6]).as_matrix() @ k.ee_rot
         tips = k.tips_in_palm + delta[6:].reshape(4, 3)
-        self._q_target = self.kinematics.solve(self._q_target, ee_pos, ee_rot, tips)  # within joint limits
+        q = self.kinematics.solve(self._q_target, ee_pos, ee_rot, tips)  # within joint limits
+        cap = np.r_[np.full(N_ARM, self.config.max_arm_joint_step_rad), np.full(len(q) - N_ARM, self.config.max_hand_joint_step_rad)]
+        step = q - self._q_target
+        if np.any(np.abs(step) > cap):
+            logger.warning("%s: joint step %.3f rad over the per-step cap (IK jump); capped", self, float(np.abs(step).max()))
+            q = self._q_target + np.clip(step, -cap, cap)
+        self._q_target = q
         return self._q_target
 
     def disconnect(self) -> None:
