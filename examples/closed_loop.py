@@ -3,7 +3,8 @@
     python examples/closed_loop.py --output DIR [--quick] [--eval-seed-start S] [--episodes N]
 
 1. `dexskills record --tasks skills`: scripted demonstrations of every primitive skill the
-   simulator has (seeds 0..N-1), one LeRobot dataset: DIR/sim/primitives.
+   simulator has, from every start a long-horizon task gives it (object and preceding skill;
+   seeds 0..N-1 each), one LeRobot dataset: DIR/sim/primitives.
 2. `dexskills train` (LeRobot's training loop) on it: the segmenter as for the release, the skill
    bank acting with the robot's 18-d action: DIR/train/checkpoints/last/pretrained_model.
 3. One demonstration of each long-horizon task the simulator has (seeds from DEMO_SEED, never
@@ -13,8 +14,9 @@
    scores 0 there and results.json lists it under "undemonstrated".
 4. Execution in LeRobot's evaluation loop (`eval_policy_all`, rendering off) on seeds from S,
    disjoint from every recording seed: (a) oracle plan + oracle transitions, (b) oracle plan +
-   automatic transitions, (c) segmented plan + automatic transitions, (d) each skill alone, beside
-   the scripted expert on the same seeds. LeRobot's eval_info.json and a per-skill skills.json
+   automatic transitions, (c) segmented plan + automatic transitions, (d) each skill alone from
+   each of its starts (a primitive task), beside the scripted expert on the same seeds; a skill's
+   rate is the mean over its starts, each start's is in results.json under "per_primitive_task". LeRobot's eval_info.json and a per-skill skills.json
    per run under DIR/eval/<method>.
 
 Writes DIR/results.json, DIR/table.md and DIR/success.png. Long-horizon methods are reported for
@@ -68,6 +70,14 @@ def expert_success(tasks: list[str], seeds: range) -> dict[str, float]:
         finally:
             env.close()
     return rates
+
+
+def per_skill(rates: dict[str, float]) -> dict[str, float]:
+    """Primitive-task rates -> each skill's mean over its starts (the tasks whose description it is)."""
+    by_skill: dict[str, list[float]] = {}
+    for task, rate in rates.items():
+        by_skill.setdefault(make_task(task).description, []).append(rate)
+    return {s: float(np.mean(r)) for s, r in by_skill.items()}
 
 
 def first_demonstrations(dataset: Path) -> dict[str, int]:
@@ -161,7 +171,9 @@ def main() -> None:
     t = time.perf_counter()
     bank = evaluate_in_sim(ckpt, skills, n_episodes=n_eval, start_seed=eval_seeds.start, output=out / "eval" / "skills_alone",
                            batch_size=batch, policy_overrides={"mode": "plan", "transition": "auto"})
-    results["per_skill"] = {"bank": bank["per_task"], "expert": expert_success(skills, eval_seeds)}
+    expert = expert_success(skills, eval_seeds)
+    results["per_primitive_task"] = {"bank": bank["per_task"], "expert": expert}
+    results["per_skill"] = {who: per_skill(rates) for who, rates in results["per_primitive_task"].items()}
     timings["skills alone (bank + expert)"] = time.perf_counter() - t
     results["timings_s"] = timings
     (out / "results.json").write_text(json.dumps(results, indent=2))

@@ -41,7 +41,7 @@ from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
 from lerobot_dexskills.envs.tasks import TASKS
 from lerobot_dexskills.layout import FEATURE_LAYOUT_VERSION, FEATURE_NAMES, FPS, STATE_NAMES, versioned_features
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS, ur5_allegro
-from lerobot_dexskills.skills import SKILLS, skill
+from lerobot_dexskills.skills import skill
 
 REPORT_FILE = "meta/dexskills_recording.json"  # the recording's counts, read back by the card and `push`
 ROBOT_TYPE = "ur5_allegro"
@@ -69,11 +69,11 @@ Per frame, at 20 fps (the release's observation layout, computed by `lerobot_dex
 
 
 def task_groups() -> dict[str, list[str]]:
-    """The names `--tasks` accepts beside task names: `skills` (tasks named after one skill),
-    `long_horizon` (the others) and `all`, over the tasks that exist."""
-    names = set(s.name for s in SKILLS)
-    primitive = [t for t in TASKS if t in names]
-    return {"skills": primitive, "long_horizon": [t for t in TASKS if t not in names], "all": list(TASKS)}
+    """The names `--tasks` accepts beside task names: `skills` (the primitive tasks: every skill
+    alone, from every start the long-horizon tasks give it), `long_horizon` (the others) and
+    `all`, over the tasks that exist."""
+    primitive = [t for t, task in TASKS.items() if task.primitive]
+    return {"skills": primitive, "long_horizon": [t for t, task in TASKS.items() if not task.primitive], "all": list(TASKS)}
 
 
 def resolve_tasks(text: str) -> list[str]:

@@ -27,6 +27,7 @@ def train_batch(n: int = 8, tasks=("reach",) * 8) -> dict:
     return {
         "observation.state": torch.randn(n, 4, 27), "observation.haptic_features": torch.randn(n, 4, 83),
         "observation.state_is_pad": torch.zeros(n, 4, dtype=torch.bool), "action": torch.randn(n, 9), "task": list(tasks),
+        "timestamp": torch.rand(n) * 3,
     }
 
 
@@ -149,12 +150,15 @@ def test_plan_from_the_task_string_and_recognise_mode():
 def test_recognise_mode_acts_with_the_skill_it_recognises():
     policy = DexSkillsPolicy(tiny_config(mode="recognise")).eval()
     obs = frame(2)
-    with torch.no_grad():
+    with torch.no_grad():  # logits = the bias: the recognised skill is set exactly
+        policy.segmenter.label_head.weight.zero_()
         policy.segmenter.label_head.bias.copy_(torch.full((20,), -10.0))
         policy.segmenter.label_head.bias[skill("pour").index] = 10.0
     action = policy.select_action(obs)
     assert [c.name for c in policy.current_skill] == ["pour", "pour"] and min(c.confidence for c in policy.current_skill) > 0.9
-    torch.testing.assert_close(action, policy.skill_bank.mlps[skill("pour").index](policy._bank_obs(obs)))
+    torch.testing.assert_close(action, policy.skill_bank.mlps[skill("pour").index](policy._bank_obs(obs, torch.zeros(2))))
+    for _ in range(2):  # 3 frames of pour in the smoothing window
+        policy.select_action(obs)
     with torch.no_grad():
         policy.segmenter.label_head.bias.copy_(torch.full((20,), -10.0))
         policy.segmenter.label_head.bias[skill("flip").index] = 10.0
@@ -163,7 +167,24 @@ def test_recognise_mode_acts_with_the_skill_it_recognises():
         action = policy.select_action(obs)
         names.append(policy.current_skill[0].name)
     assert names[0] == "pour" and names[-1] == "flip"
-    torch.testing.assert_close(action, policy.skill_bank.mlps[skill("flip").index](policy._bank_obs(obs)))
+    frames_in_flip = torch.full((2,), float(len(names) - 1 - names.index("flip")))
+    phase = frames_in_flip / policy.config.fps / policy.skill_duration_s[skill("flip").index]
+    torch.testing.assert_close(action, policy.skill_bank.mlps[skill("flip").index](policy._bank_obs(obs, phase)))
+
+
+def test_bank_phase_counts_frames_in_the_current_skill():
+    """The bank's last input is the time in the current skill over its median duration: 0 at the
+    skill's first frame (as a primitive episode's first frame in training), reset by a transition."""
+    policy = DexSkillsPolicy(tiny_config(plan="reach,grasp", transition="operator")).eval()
+    seen = []
+    forward = policy.skill_bank.forward
+    policy.skill_bank.forward = lambda obs, skills: seen.append(obs[:, -1].clone()) or forward(obs, skills)
+    for _ in range(3):
+        policy.select_action(frame(2))
+    policy.next_skill([1])
+    policy.select_action(frame(2))
+    reach, grasp = (float(policy.skill_duration_s[skill(n).index]) * policy.config.fps for n in ("reach", "grasp"))
+    torch.testing.assert_close(torch.stack(seen), torch.tensor([[0, 0], [1 / reach] * 2, [2 / reach] * 2, [3 / reach, 0]]))
 
 
 def test_predict_action_chunk_is_one_acting_step():

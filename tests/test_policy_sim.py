@@ -103,7 +103,7 @@ def frames(root: Path, keys=(STATE, HAPTIC_FEATURES, ENV_STATE, SKILLS_DONE)) ->
 def test_trains_on_simulated_skills_and_reloads_to_the_same_outputs(tuned, sim):
     cfg = tuned["policy"].config
     assert cfg.output_features["action"].shape == (18,) and SKILLS_DONE not in cfg.input_features
-    assert cfg.bank_keys == (STATE, HAPTIC_FEATURES, ENV_STATE) and tuned["policy"].bank_in == 27 + 71 + 14
+    assert cfg.bank_keys == (STATE, HAPTIC_FEATURES, ENV_STATE) and tuned["policy"].bank_in == 27 + 71 + 7 + 1  # pose now, phase
     policy, pre = load_policy(checkpoint(tuned["output"], 2))
     trained_policy = tuned["policy"].eval()
     episode = frames(sim)["episode_0"]

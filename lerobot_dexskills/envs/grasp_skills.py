@@ -24,7 +24,8 @@ HOLD_STEPS = 20  # 1 s at 20 Hz: how long Lift with Grasp must hold the object u
 TRANSPORT = 0.12  # flange travel along +x of transport_forward (m); the goal needs 0.10
 OPEN_STEPS = 8  # fingertip steps (CLOSE_STEP each) away from the object when releasing
 RETREAT = 0.05  # flange rise after opening the hand (m)
-SHAKE_AMPLITUDE, SHAKE_GOAL, SHAKE_CYCLES = 0.06, 0.05, 2  # flange stroke, object stroke the goal needs (m)
+SHAKE_AMPLITUDE, SHAKE_GOAL, SHAKE_CYCLES = 0.08, 0.05, 2  # flange stroke, object stroke the goal needs (m)
+SHAKE_SPEED = 0.6  # a shake's step cap, of the free-space one: ~10 steps a stroke, as a hand shakes at ~1 Hz
 PLACE_GAP = 0.002  # the expert lowers the object's bottom to this height above the table (m)
 
 
@@ -77,10 +78,30 @@ class TransportController(FlangeController):
 
 
 class SetupController(FlangeController):
-    """`setup_position`: up to the setup height first (clear of the table), then across."""
+    """`setup_position`: the hand opened first if it still touches something (task B places the
+    package and goes straight back), then up to the setup height (clear of the table), then across."""
+
+    def reset(self) -> None:
+        super().reset()
+        self.opening: int | None = None  # fingertip-opening steps left
 
     def waypoints(self, start: np.ndarray) -> list[np.ndarray]:
         return [np.array([start[0], start[1], max(start[2], START_FLANGE[2])]), START_FLANGE.copy()]
+
+    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
+        if self.opening is None:
+            self.opening = OPEN_STEPS if contact.any() else 0
+        if self.opening:
+            open_fingers(action)
+            self.opening -= 1
+        else:
+            super()._act(action, ee_pos, contact, pose)
+
+
+def open_fingers(action: np.ndarray) -> None:
+    """One step of every fingertip away from a grasped object (the reverse of the grasp's closing)."""
+    for i in range(4):  # fingers open towards palm +z, the thumb towards -z
+        action[6 + 3 * i + 2] = -scripted.CLOSE_STEP if i == 3 else scripted.CLOSE_STEP
 
 
 class ShakeController(FlangeController):
@@ -90,6 +111,7 @@ class ShakeController(FlangeController):
     def __init__(self, rng: np.random.Generator | None = None, direction: float = 1.0):
         self.direction = direction
         super().__init__(rng=rng)
+        self.max_step *= SHAKE_SPEED
 
     def waypoints(self, start: np.ndarray) -> list[np.ndarray]:
         away = start + np.array([0.0, 0.0, self.direction * SHAKE_AMPLITUDE])
@@ -122,8 +144,7 @@ class ReleaseController(scripted.ScriptedController):
 
     def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
         if self.phase == "open":
-            for i in range(4):  # fingers open towards palm +z, the thumb towards -z
-                action[6 + 3 * i + 2] = -scripted.CLOSE_STEP if i == 3 else scripted.CLOSE_STEP
+            open_fingers(action)
             self.opened += 1
             if self.opened >= OPEN_STEPS:
                 self.phase, self.top = "retreat", ee_pos[2] + RETREAT
@@ -250,7 +271,7 @@ class Shake(SimSkill):
     (up or down) and back within 2 cm, held by at least 2 fingertips throughout."""
 
     direction: float
-    object_name, after, steps = PACKAGE.name, "lift_with_grasp", 18
+    object_name, after, steps = PACKAGE.name, "lift_with_grasp", 30
 
     def begin(self, env: DexSkillsSimEnv) -> None:
         super().begin(env)

@@ -111,8 +111,9 @@ class ChainExpert(ScriptedController):
     first_phase = "chain"
 
     def __init__(self, skills: list[SimSkill], progress: Callable[[], int], flange_rot: np.ndarray,
-                 rng: np.random.Generator | None = None):  # fmt: skip
+                 rng: np.random.Generator | None = None, start_hand: HandPose | None = None):  # fmt: skip
         self.skills, self.progress, self.rng = skills, progress, rng
+        self.start_hand = start_hand or skills[0].hand  # how the hand is held when the chain starts
         super().__init__()
         self.flange_rot = np.array(flange_rot, dtype=float)
 
@@ -128,7 +129,7 @@ class ChainExpert(ScriptedController):
         k = min(self.progress(), len(self.skills) - 1)
         if k != self.k:
             self.k, self.current = k, self.skills[k].expert(self.rng)
-            before, now = self.skills[k - 1].hand if k else self.skills[k].hand, self.skills[k].hand
+            before, now = self.skills[k - 1].hand if k else self.start_hand, self.skills[k].hand
             if before != now:  # the wrist turns and the hand reshapes first
                 self.current = ReorientController(self.flange_rot, *hand_pose(now, self.skills[k].obj),
                                                   then=self.current, rng=self.rng)  # fmt: skip

@@ -11,6 +11,12 @@ expert's progress.
   pre_grasp before grasp), reached by running their experts at reset (those steps are not
   part of the episode). Objects are never teleported into the hand; only the robot is
   placed, at a pose without contact, before those experts run.
+- Primitive task in a context (`grasp_bottle`, `pre_grasp_package_after_touch`): the same
+  skill on another object or after another skill, for every (skill, object, preceding
+  skill) that a long-horizon task below uses, so that each skill is demonstrated from
+  every start the long-horizon tasks give it (a wrist turn included where the preceding
+  skill holds the hand differently). Its description is the skill's name, as the plain
+  primitive's.
 - Long-horizon task `task_a` ... `task_t`: `skills.TASKS[letter]`, its object, its skills,
   started likewise from what its first skill's preceding skills leave (J and M start with
   a grasp, O and T with a lift, H shakes a lifted package).
@@ -51,14 +57,17 @@ def preceding(name: str) -> list[str]:
 class Task:
     """One task: object, start condition (`prep` skills run at reset), skills, success."""
 
-    def __init__(self, name: str, description: str, object_name: str, skills: tuple[str, ...]):
+    def __init__(self, name: str, description: str, object_name: str, skills: tuple[str, ...], after: str | None = None):
         self.name, self.description, self.object_name = name, description, object_name
         self.skills = list(skills)
-        self.prep = preceding(skills[0])
+        self.primitive = len(skills) == 1 and not name.startswith("task_")
+        # The skills run at reset: those naturally before the first skill, or `after` and its own.
+        self.prep = [*preceding(after), after] if after else preceding(skills[0])
         hands = [SIM_SKILLS[s].hand for s in [*self.prep, *skills]]
-        turns = sum(a != b for a, b in zip(hands[len(self.prep):], hands[len(self.prep) + 1:], strict=False))
+        episode_hands = hands[max(len(self.prep) - 1, 0):]  # from the hand the prep leaves
+        turns = sum(a != b for a, b in zip(episode_hands, episode_hands[1:], strict=False))
         self.episode_length = math.ceil(1.5 * (sum(SIM_SKILLS[s].steps for s in skills) + turns * reorient.STEPS))
-        self.hand = hands[0]
+        self.hand, self.start_hand = hands[0], episode_hands[0]
 
     def reset(self, env: DexSkillsSimEnv, rng: np.random.Generator) -> None:
         """Place the objects (the task's randomised) and the robot, run the preceding skills'
@@ -117,21 +126,26 @@ class Task:
     def expert(self) -> ChainExpert:
         """The scripted expert of this episode (call after reset): the skills' experts in
         order, each handing over when its goal is met; `.skill` names the one executing."""
-        return ChainExpert(self.chain, lambda: self.skills_done, self._flange_rot, np.random.default_rng(self._expert_seed))
+        return ChainExpert(self.chain, lambda: self.skills_done, self._flange_rot, np.random.default_rng(self._expert_seed),
+                           start_hand=self.start_hand)
 
 
-def _available() -> dict[str, tuple[str, str, tuple[str, ...]]]:
-    """name -> (description, object, skills) of every task the simulator can run."""
+def _available() -> dict[str, tuple[str, str, tuple[str, ...], str | None]]:
+    """name -> (description, object, skills, preceding skill) of every task the simulator can run."""
+    long_horizon = {f"task_{letter.lower()}": (f"task {letter} ({t.object})", t.object, t.skills, None)
+                    for letter, t in taxonomy.TASKS.items()  # names the task, never its skills (a policy must find them)
+                    if all(s in SIM_SKILLS and t.object in SIM_SKILLS[s].objects for s in t.skills)}
+    # Every start a long-horizon task gives a skill: (object, preceding skill; None = the natural one).
+    contexts = {(s, obj, before if before != SIM_SKILLS[s].after else None)
+                for _, obj, chain, _ in long_horizon.values() for before, s in zip((None, *chain), chain, strict=False)}
     out = {}
-    for s in taxonomy.SKILLS:
-        if s.name in SIM_SKILLS:
-            # A primitive task's description is the skill's name: the one-skill plan policies read.
-            out[s.name] = (s.name, SIM_SKILLS[s.name].object_name, (s.name,))
-    for letter, t in taxonomy.TASKS.items():
-        if all(s in SIM_SKILLS and t.object in SIM_SKILLS[s].objects for s in t.skills):
-            # Names the task, never its skill list (the plan is what a policy must find).
-            out[f"task_{letter.lower()}"] = (f"task {letter} ({t.object})", t.object, t.skills)
-    return out
+    for s in (s.name for s in taxonomy.SKILLS if s.name in SIM_SKILLS):
+        # A primitive task's description is the skill's name: the one-skill plan policies read.
+        out[s] = (s, SIM_SKILLS[s].object_name, (s,), None)
+        for _, obj, before in sorted((c for c in contexts if c[0] == s), key=lambda c: (c[1], c[2] or "")):
+            if (obj, before) != (SIM_SKILLS[s].object_name, None):
+                out[f"{s}_{obj}" + (f"_after_{before}" if before else "")] = (s, obj, (s,), before)
+    return {**out, **long_horizon}
 
 
 _SPECS = _available()

@@ -93,6 +93,15 @@ class DexSkillsConfig(PreTrainedConfig):
             `observation.environment_state` (the object pose: where to reach, which the paper's skill
             policies assume known) that the dataset has. The release has no object pose, so its
             bank acts from the robot's own state; a simulated dataset adds the pose.
+        skill_bank_env_state_dims: how many leading dims of `observation.environment_state` the bank
+            reads (None: all). 7 in `dexskills_sim`'s layout: the object's pose now, not its pose at
+            the episode's start (the other 7), which in a primitive demonstration is where the skill
+            began but in a long-horizon episode is where the first skill began.
+        skill_bank_phase: append the time the row has spent in its current skill, as a fraction of
+            the skill's median demonstrated duration, to the bank's inputs (in training: the frame's
+            time in its primitive episode, which is one skill). A skill that repeats a motion (shake:
+            two strokes out and back) passes the same state on the way out and back, and only the
+            time tells them apart.
         skill_bank_hidden_dims: hidden widths of each skill's MLP.
         segmenter_loss_weight / skill_bank_loss_weight: weights of the two parts in `forward`'s loss.
 
@@ -157,6 +166,8 @@ class DexSkillsConfig(PreTrainedConfig):
     normalization_std_floor: float = 1e-2
 
     skill_bank_keys: tuple[str, ...] | None = None
+    skill_bank_env_state_dims: int | None = 7
+    skill_bank_phase: bool = True
     skill_bank_hidden_dims: tuple[int, ...] = (256, 256)
     segmenter_loss_weight: float = 1.0
     skill_bank_loss_weight: float = 1.0
@@ -239,6 +250,8 @@ class DexSkillsConfig(PreTrainedConfig):
         for name in ("decoder_duration_weight", "decoder_prior_weight"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if self.skill_bank_env_state_dims is not None and self.skill_bank_env_state_dims < 1:
+            raise ValueError(f"skill_bank_env_state_dims must be >= 1 or None (all), got {self.skill_bank_env_state_dims}")
         if not self.input_clip > 0:
             raise ValueError(f"input_clip must be positive (training std), got {self.input_clip}")
 
@@ -311,3 +324,7 @@ class DexSkillsConfig(PreTrainedConfig):
         missing = [k for k in self.bank_keys if k not in self.input_features]
         if missing or not self.bank_keys:
             raise ValueError(f"skill_bank_keys {list(self.bank_keys)}: not among the input features {sorted(self.input_features)}")
+        env = self.input_features.get(ENV_STATE)
+        if ENV_STATE in self.bank_keys and self.skill_bank_env_state_dims is not None and env.shape[0] < self.skill_bank_env_state_dims:
+            raise ValueError(f"skill_bank_env_state_dims={self.skill_bank_env_state_dims} but {ENV_STATE} has {env.shape[0]} dims; "
+                             "set it to at most that, or None (all)")

@@ -44,7 +44,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot_dexskills.evaluation.smoothing import CausalSmoother
 from lerobot_dexskills.layout import FEATURE_DIM, check_feature_layout
 from lerobot_dexskills.policies.dexskills.configuration_dexskills import (
-    HAPTIC_FEATURES, SKILLS_DONE, STATE, DexSkillsConfig,
+    ENV_STATE, HAPTIC_FEATURES, SKILLS_DONE, STATE, DexSkillsConfig,
 )
 from lerobot_dexskills.policies.dexskills.segmenter import MLP, FrozenClassifier, HapticSegmenter
 from lerobot_dexskills.skills import NUM_SKILLS, SKILLS, parse_skill_sequence
@@ -106,6 +106,8 @@ class DexSkillsPolicy(PreTrainedPolicy):
         kept = [d for d in range(FEATURE_DIM) if d not in set(config.excluded_feature_dims)]
         self.register_buffer("feature_dims", torch.tensor(kept, dtype=torch.long), persistent=False)
         widths = {k: ft.shape[0] for k, ft in config.input_features.items()} | {HAPTIC_FEATURES: len(kept)}
+        if ENV_STATE in widths and config.skill_bank_env_state_dims is not None:
+            widths[ENV_STATE] = config.skill_bank_env_state_dims  # only the bank reads it
         frame_dim = sum(widths[k] for k in config.segmenter_keys)
         self.frame_dim = frame_dim
         target = config.decoder_target
@@ -122,7 +124,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
             use_decoder=target is not None,
             autoencoder_dropout=config.pretrain_dropout if config.variant == "pretrained_ae" else None,
         )
-        self.bank_in = sum(widths[k] for k in config.bank_keys)
+        self.bank_in = sum(widths[k] for k in config.bank_keys) + int(config.skill_bank_phase)
         self.action_dim = config.output_features["action"].shape[0]
         self.skill_bank = SkillBank(NUM_SKILLS, self.bank_in, config.skill_bank_hidden_dims, self.action_dim)
         # Saved in checkpoints: the "pre-trained AE" stage counter and what the demonstrations taught
@@ -199,7 +201,8 @@ class DexSkillsPolicy(PreTrainedPolicy):
         stats["segmenter_accuracy"] = (logits[valid].argmax(-1) == labels[valid]).float().mean().item() if valid.any() else math.nan
 
         real = self._released(batch)
-        actions = self.skill_bank(self._bank_obs(batch)[real], labels[real])
+        phase = self._phase(self._timestamps(batch) * cfg.fps, labels)
+        actions = self.skill_bank(self._bank_obs(batch, phase)[real], labels[real])
         bank_loss = F.mse_loss(actions, batch["action"][real]) if real.any() else actions.sum() * 0
         stats["skill_bank_loss"] = bank_loss.item()
         stats["skill_bank_frames"] = float(real.float().mean())
@@ -275,15 +278,37 @@ class DexSkillsPolicy(PreTrainedPolicy):
         index = torch.as_tensor(batch["index"]).reshape(n).to(self.fabricated_index.device)
         return ~torch.isin(index, self.fabricated_index).to(batch["action"].device)
 
-    def _bank_obs(self, batch: dict) -> Tensor:
+    def _bank_obs(self, batch: dict, phase: Tensor) -> Tensor:
         """The skill bank's observation at the current frame: [B, bank_in] (single frames [B, D]
-        or windows [B, T, D] at `observation_delta_indices`)."""
-        now = self.config.observation_delta_indices.index(0)
+        or windows [B, T, D] at `observation_delta_indices`), its phase [B] appended if configured."""
+        cfg = self.config
+        now = cfg.observation_delta_indices.index(0)
         parts = []
-        for key in self.config.bank_keys:
+        for key in cfg.bank_keys:
             x = batch[key][:, now] if batch[key].ndim == 3 else batch[key]
-            parts.append(x.index_select(-1, self.feature_dims) if key == HAPTIC_FEATURES else x)
+            if key == HAPTIC_FEATURES:
+                x = x.index_select(-1, self.feature_dims)
+            elif key == ENV_STATE and cfg.skill_bank_env_state_dims is not None:
+                x = x[..., : cfg.skill_bank_env_state_dims]
+            parts.append(x)
+        if cfg.skill_bank_phase:
+            parts.append(phase.to(parts[0]).reshape(-1, 1))
         return torch.cat(parts, dim=-1)
+
+    def _phase(self, steps: Tensor | np.ndarray, skills: Tensor | np.ndarray) -> Tensor:
+        """Frames spent in a skill as a fraction of its median demonstrated duration: [B]."""
+        steps = torch.as_tensor(steps, dtype=torch.float32, device=self.skill_duration_s.device).reshape(-1)
+        skills = torch.as_tensor(skills, device=self.skill_duration_s.device).reshape(-1)
+        return steps / self.config.fps / self.skill_duration_s[skills]
+
+    def _timestamps(self, batch: dict) -> Tensor:
+        """Each training frame's time in its episode (s): a primitive episode is one skill."""
+        if "timestamp" not in batch:
+            if self.config.skill_bank_phase:
+                raise ValueError("training the skill bank's phase (skill_bank_phase=True) needs each frame's `timestamp` "
+                                 "(LeRobot datasets have it); none was given")
+            return torch.zeros(batch["action"].shape[0], device=batch["action"].device)
+        return torch.as_tensor(batch["timestamp"], dtype=torch.float32).reshape(-1).to(batch["action"].device)
 
     # -- segmentation ------------------------------------------------------------------------
     @torch.no_grad()
@@ -312,6 +337,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         self._plan: list[list[int]] = []
         self._plan_pos: np.ndarray = np.zeros(0, dtype=np.int64)
         self._steps_in_skill: np.ndarray = np.zeros(0, dtype=np.int64)
+        self._executed: np.ndarray | None = None  # each row's skill at the last frame
         self._last_action: Tensor | None = None
         self._tasks: list[str] | None = None  # each row's task string, to re-plan a row whose task changes
         self.current_skill: list[CurrentSkill] = []
@@ -325,12 +351,13 @@ class DexSkillsPolicy(PreTrainedPolicy):
             raise ValueError(f"next_skill rows {bad} are not rows of the current batch (0..{n - 1})"
                              + ("; no episode has started: call select_action first" if n == 0 else ""))
         for r in rows:
-            self._advance(r)
+            self._advance(r, steps=-1)  # between frames: the next frame is the skill's first
 
-    def _advance(self, row: int) -> None:
+    def _advance(self, row: int, steps: int = 0) -> None:
+        """Move the row's plan on; `steps` is its frame count in the new skill (0: this frame is its first)."""
         if self._plan_pos[row] < len(self._plan[row]) - 1:
             self._plan_pos[row] += 1
-            self._steps_in_skill[row] = 0
+            self._steps_in_skill[row] = steps
 
     def _check_plan(self, plan: str | list[int]) -> list[int]:
         """A plan's skill indices; unknown names and skills without demonstrations are errors."""
@@ -437,28 +464,33 @@ class DexSkillsPolicy(PreTrainedPolicy):
             self._last_action = frame.new_zeros(n, self.action_dim)
             self._plan = [[] for _ in range(n)]
             self._plan_pos = np.zeros(n, dtype=np.int64)
-            self._steps_in_skill = np.zeros(n, dtype=np.int64)
+            self._steps_in_skill = np.full(n, -1, dtype=np.int64)  # frames in the executed skill: 0 at this frame
+            self._executed = None
         else:
             frame = torch.where(finite[:, None], frame, self._history[:, -1])
             keep = -cfg.input_indices[0]
             self._history = torch.cat([self._history[:, -keep:], frame.unsqueeze(1)], dim=1)
         for r, plan in zip(replan, plans):
-            self._plan[r], self._plan_pos[r], self._steps_in_skill[r] = plan, 0, 0
+            self._plan[r], self._plan_pos[r], self._steps_in_skill[r] = plan, 0, -1  # 0 at this frame
         self._tasks = tasks
         window = self._window_from_history()
         logits = self._classify(window)[0] if self.training else self._online_classifier(window)
         recognised, confidence = self._smoother.update(logits.softmax(-1).cpu().numpy())
 
+        self._steps_in_skill += 1
         if cfg.mode == "recognise":
             skills = recognised.copy()
+            if self._executed is not None:
+                self._steps_in_skill[skills != self._executed] = 0
         else:
-            self._steps_in_skill += 1
             if cfg.transition == "auto":
                 self._auto_transition(recognised, confidence)
             elif cfg.transition == "oracle":
                 self._oracle_transition(batch)
             skills = np.array([self._plan[r][self._plan_pos[r]] for r in range(n)])
-        action = self.skill_bank(self._bank_obs(obs).nan_to_num(0.0, 0.0, 0.0), skills)
+        self._executed = skills
+        bank_obs = self._bank_obs(obs, self._phase(self._steps_in_skill, skills))
+        action = self.skill_bank(bank_obs.nan_to_num(0.0, 0.0, 0.0), skills)
         held = ~finite | ~action.isfinite().all(-1)
         faulted = held | clipped
         if bool(faulted.any()):
