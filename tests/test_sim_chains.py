@@ -28,7 +28,14 @@ def test_tasks_come_from_the_taxonomy():
         assert task.skills == list(table.skills) and task.object_name == table.object
         assert not any(s in task.description for s in task.skills), task.description  # names the task, not its plan
     for name in groups["skills"]:
-        assert TASKS[name].skills == [name] and TASKS[name].description == name
+        (skill,) = TASKS[name].skills
+        assert TASKS[name].description == skill and name.startswith(skill)
+    # Every skill of a long-horizon task is demonstrated alone from the start that task gives it.
+    starts = {(TASKS[n].skills[0], TASKS[n].object_name, TASKS[n].prep[-1] if TASKS[n].prep else None) for n in groups["skills"]}
+    for name in groups["long_horizon"]:
+        task = TASKS[name]
+        for before, s in zip([task.prep[-1] if task.prep else None, *task.skills], task.skills):
+            assert (s, task.object_name, before) in starts, (name, s, before)
     assert {"task_d", "task_h", "task_i", "task_k", "task_m"} <= set(groups["long_horizon"])
 
 

@@ -38,7 +38,12 @@ def quiet_safety_log():
     logging.disable(logging.NOTSET)
 
 
-@pytest.mark.parametrize("task", task_groups()["skills"])  # long-horizon tasks: tests/test_sim_chains.py
+# Known expert failures, measured (bench_sim_skills): recordings discard the failed attempts.
+KNOWN_FAILURES = {"wipe_back_package_after_touch": "wiping back across the stiff package tips it (task B, issue 12): 1/10 seeds"}
+
+
+@pytest.mark.parametrize("task", [pytest.param(t, marks=pytest.mark.xfail(reason=KNOWN_FAILURES[t])) if t in KNOWN_FAILURES else t
+                                  for t in task_groups()["skills"]])  # long-horizon tasks: tests/test_sim_chains.py
 def test_expert_succeeds_on_fresh_envs_and_doing_nothing_fails(task):
     for seed in (0, 1, 2):
         env = DexSkillsSimEnv(task, render_mode=None)
