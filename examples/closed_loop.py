@@ -111,14 +111,14 @@ def main() -> None:
     parser.add_argument("--quick", action="store_true", help="few demonstrations, epochs and evaluation episodes (minutes)")
     parser.add_argument("--eval-seed-start", type=int, default=EVAL_SEED, help="first evaluation seed")
     parser.add_argument("--episodes", type=int, help="demonstrations per skill (default 40, quick 10)")
-    parser.add_argument("--eval-episodes", type=int, help="evaluation episodes per task and method (default 20, quick 5)")
+    parser.add_argument("--eval-episodes", type=int, help="evaluation episodes per task and method (default 20, quick 3)")
     parser.add_argument("--epochs", type=int, help="training passes over the primitives (default 30, quick 8)")
     parser.add_argument("--batch-size", type=int, help="evaluation envs run together (LeRobot's vectorised envs; "
                         "default: all of a task's evaluation episodes at once)")
     args = parser.parse_args()
     out = Path(args.output)
     n_demos = args.episodes or (10 if args.quick else 40)
-    n_eval = args.eval_episodes or (5 if args.quick else 20)
+    n_eval = args.eval_episodes or (3 if args.quick else 20)
     epochs = args.epochs or (8 if args.quick else 30)
     eval_seeds = range(args.eval_seed_start, args.eval_seed_start + n_eval)
     batch = args.batch_size or n_eval
