@@ -4,7 +4,7 @@
 
 Every 5th demonstration of each skill (by episode order) is held out. Both models see the policy's
 skill-bank observation (`config.bank_keys`: for the release, `observation.state` and the kept
-`observation.haptic_features` dims), normalised by the policy's own preprocessor with training
+`observation.haptic_features` dims, and the phase in the skill), normalised by the policy's own preprocessor with training
 statistics, and predict the normalised action with MSE: the policy's `SkillBank` (one MLP per
 skill, trained only on that skill's frames) against a single MLP of the same width trained on all
 frames. Frames that are not released samples (`release.sample_index == -1`, rebuilt with a
@@ -22,6 +22,7 @@ import pandas as pd
 import torch
 
 from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.datasets.lerobot_dataset import LeRobotDatasetMetadata
 from lerobot_dexskills.policies.dexskills.configuration_dexskills import HAPTIC_FEATURES, STATE, DexSkillsConfig
 from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy, SkillBank
 from lerobot_dexskills.policies.dexskills.processor_dexskills import make_dexskills_pre_post_processors
@@ -30,11 +31,12 @@ from lerobot_dexskills.skills import NUM_SKILLS, SKILLS
 KEYS = (STATE, HAPTIC_FEATURES, "action")
 
 
-def load(root: Path) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray]:
+def load(root: Path) -> tuple[dict[str, np.ndarray], np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Columns, skill, episode, whether a released sample, and each frame's time in its episode (s)."""
     df = pd.concat([pd.read_parquet(p) for p in sorted((root / "data").glob("*/*.parquet"))], ignore_index=True)
     sample = np.asarray(df["release.sample_index"].tolist()).reshape(len(df), -1)[:, 0]
     return ({k: np.stack(df[k].to_numpy()).astype(np.float32) for k in KEYS}, df["skill.index"].to_numpy(),
-            df["episode_index"].to_numpy(), sample >= 0)
+            df["episode_index"].to_numpy(), sample >= 0, df["timestamp"].to_numpy().astype(np.float32))
 
 
 def fit(model: SkillBank, x: torch.Tensor, y: torch.Tensor, skills: torch.Tensor, epochs: int, seed: int) -> SkillBank:
@@ -57,7 +59,7 @@ def main() -> None:
     parser.add_argument("--bank-keys", default=None, help="comma-separated skill-bank inputs (default: the policy's default)")
     args = parser.parse_args()
     torch.manual_seed(args.seed)
-    data, skill, episode, released = load(args.primitives)
+    data, skill, episode, released, timestamp = load(args.primitives)
     held_out = np.zeros(len(skill), dtype=bool)
     for s in range(NUM_SKILLS):
         eps = np.unique(episode[skill == s])
@@ -69,8 +71,10 @@ def main() -> None:
     stats = {k: {"mean": v[fit_rows].mean(0), "std": v[fit_rows].std(0)} for k, v in data.items()}
     pre, _ = make_dexskills_pre_post_processors(cfg, stats)
     batch = pre({k: torch.from_numpy(v) for k, v in data.items()})
-    x, y = DexSkillsPolicy(cfg)._bank_obs(batch), batch["action"]
+    # The policy's own bank observation: its phase needs the skills' median durations (dataset metadata).
+    policy = DexSkillsPolicy(cfg, dataset_meta=LeRobotDatasetMetadata("local/primitives", root=args.primitives))
     s = torch.tensor(skill)
+    x, y = policy._bank_obs(batch, policy._phase(torch.from_numpy(timestamp) * cfg.fps, s)), batch["action"]
     train, test = torch.from_numpy(fit_rows), torch.from_numpy(held_out & released)
     hidden = cfg.skill_bank_hidden_dims
     bank = fit(SkillBank(NUM_SKILLS, x.shape[1], hidden, y.shape[1]), x[train], y[train], s[train], args.epochs, args.seed)
