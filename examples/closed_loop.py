@@ -7,11 +7,15 @@
    seeds 0..N-1 each), one LeRobot dataset: DIR/sim/primitives.
 2. `dexskills train` (LeRobot's training loop) on it: the segmenter as for the release, the skill
    bank acting with the robot's 18-d action: DIR/train/checkpoints/last/pretrained_model.
-3. One demonstration of each long-horizon task the simulator has (seeds from DEMO_SEED, never
-   used for training; the first of DEMO_ATTEMPTS seeds the expert succeeds on), segmented by
-   `dexskills segment`: a plan per task (DIR/plans.json), scored against the demonstration's
-   ground truth (DIR/segmentation). A task whose expert failed every attempt has no plan: (c)
-   scores 0 there and results.json lists it under "undemonstrated".
+3. The offline decoder (`paper` smoothing or `semi_markov`) is chosen on development
+   demonstrations of the long-horizon tasks (seeds from DEV_SEED, never evaluated on; higher
+   accuracy, then mean IoU: DIR/segmentation_dev/<decoder>). Then one demonstration of each
+   long-horizon task (seeds from DEMO_SEED, never used for training or choosing; the first of
+   DEMO_ATTEMPTS seeds the expert succeeds on) is segmented with it by `dexskills segment`: a
+   plan per task (DIR/plans.json; predicted runs shorter than half their skill's median
+   demonstrated duration are no plan steps, `segmentation.plan_from_labels`), scored against the
+   demonstration's ground truth (DIR/segmentation). A task whose expert failed every attempt has
+   no plan: (c) scores 0 there and results.json lists it under "undemonstrated".
 4. Execution in LeRobot's evaluation loop (`eval_policy_all`, rendering off) on seeds from S,
    disjoint from every recording seed: (a) oracle plan + oracle transitions, (b) oracle plan +
    automatic transitions, (c) segmented plan + automatic transitions, (d) each skill alone from
@@ -38,13 +42,15 @@ from lerobot_dexskills.cli import main as dexskills
 from lerobot_dexskills.envs.tasks import make_task
 from lerobot_dexskills.evaluation.sim_eval import evaluate_in_sim
 from lerobot_dexskills.recording import record, record_episode, resolve_tasks, task_groups
-from lerobot_dexskills.segmentation import plan_from_labels
+from lerobot_dexskills.segmentation import load_policy, plan_from_labels, plan_min_frames
 from lerobot_dexskills.skills import SKILLS
 from lerobot_dexskills.training import recommended_train_args
 
 TRAIN_SEED = 0  # recording seeds of the primitives: TRAIN_SEED .. TRAIN_SEED + N - 1
 DEMO_SEED = 100_000  # the one demonstration per long-horizon task: the first success of seeds from here
 DEMO_ATTEMPTS = 3
+DEV_SEED = 150_000  # development demonstrations that choose the offline decoder
+DECODERS = ("paper", "semi_markov")
 EVAL_SEED = 200_000  # evaluation seeds start here by default
 METHODS = {  # name -> (plans, transition)
     "oracle_plan_oracle_transitions": ("oracle", "oracle"),
@@ -89,14 +95,33 @@ def first_demonstrations(dataset: Path) -> dict[str, int]:
     return first
 
 
-def segmented_plans(predictions: Path, dataset: Path) -> dict[str, list[str]]:
+def segmented_plans(predictions: Path, dataset: Path, min_frames: np.ndarray) -> dict[str, list[str]]:
     """Each demonstration's plan (`plan_from_labels` of its predicted skills), keyed by its task
     description (the episode's `task` in the dataset), as `--policy.plans` reads them."""
     preds = pd.read_parquet(predictions)
     episodes = pd.concat([pd.read_parquet(p) for p in sorted((dataset / "meta" / "episodes").glob("*/*.parquet"))])
     task_of = {int(e): list(t)[0] for e, t in zip(episodes["episode_index"], episodes["tasks"])}
-    return {task_of[int(ep)]: [SKILLS[i].name for i in plan_from_labels(group["skill_pred"].to_numpy())]
+    return {task_of[int(ep)]: [SKILLS[i].name for i in plan_from_labels(group["skill_pred"].to_numpy(), min_frames)]
             for ep, group in preds.groupby("episode_index")}
+
+
+def pooled(metrics: Path) -> dict[str, float]:
+    return {k: json.loads(metrics.read_text())["pooled"][k] for k in ("accuracy", "mean_iou", "edit", "f1@50")}
+
+
+def one_per_task(dataset: Path) -> str:
+    """`--episodes` keys of each task's first recorded episode."""
+    return ",".join(f"episode_{i}" for i in first_demonstrations(dataset).values())
+
+
+def choose_decoder(ckpt: Path, dev: Path, out: Path) -> tuple[str, dict[str, dict[str, float]]]:
+    """The offline decoder with the higher accuracy (then mean IoU) on the development demonstrations."""
+    scores = {}
+    for decoder in DECODERS:
+        step("evaluate", "--policy", str(ckpt), "--dataset", str(dev), "--episodes", one_per_task(dev),
+             "--output", str(out / decoder), "--decoder", decoder)
+        scores[decoder] = pooled(out / decoder / "metrics.json")
+    return max(DECODERS, key=lambda d: (scores[d]["accuracy"], scores[d]["mean_iou"])), scores
 
 
 def write_plans(path: Path, plans: dict[str, list[str]]) -> Path:
@@ -144,16 +169,20 @@ def main() -> None:
         "train": [TRAIN_SEED, TRAIN_SEED + n_demos], "demonstration": DEMO_SEED, "eval": [eval_seeds.start, eval_seeds.stop]}}
     if long_horizon:
         t = time.perf_counter()
-        demos = out / "sim" / "demonstrations"
+        dev, demos = out / "sim" / "development", out / "sim" / "demonstrations"
+        record(long_horizon, DEMO_ATTEMPTS, DEV_SEED, dev, overwrite=True, held_out=eval_seeds)
+        shutil.rmtree(out / "segmentation_dev", ignore_errors=True)
+        decoder, dev_scores = choose_decoder(ckpt, dev, out / "segmentation_dev")
+        results["decoder"] = {"chosen": decoder, "development": dev_scores, "development_seeds": DEV_SEED}
         record(long_horizon, DEMO_ATTEMPTS, DEMO_SEED, demos, overwrite=True, held_out=eval_seeds)
         first = first_demonstrations(demos)  # task description -> episode index: the one demonstration
         seg = out / "segmentation"
-        keys = ",".join(f"episode_{i}" for i in first.values())
-        step("segment", "--policy", str(ckpt), "--dataset", str(demos), "--episodes", keys, "--output", str(seg))
-        step("evaluate", "--policy", str(ckpt), "--dataset", str(demos), "--episodes", keys, "--output", str(seg))
-        results["segmentation"] = {k: json.loads((seg / "metrics.json").read_text())["pooled"][k]
-                                   for k in ("accuracy", "mean_iou", "edit", "f1@50")}
-        segmented = segmented_plans(seg / "predictions.parquet", demos)
+        shutil.rmtree(seg, ignore_errors=True)
+        for command in ("segment", "evaluate"):
+            step(command, "--policy", str(ckpt), "--dataset", str(demos), "--episodes", one_per_task(demos),
+                 "--output", str(seg), "--decoder", decoder)
+        results["segmentation"] = pooled(seg / "metrics.json")
+        segmented = segmented_plans(seg / "predictions.parquet", demos, plan_min_frames(load_policy(ckpt)[0]))
         oracle = {make_task(t_).description: list(make_task(t_).skills) for t_ in long_horizon}
         plan_files = {"oracle": write_plans(out / "oracle_plans.json", oracle), "segmented": write_plans(out / "plans.json", segmented)}
         demonstrated = [t_ for t_ in long_horizon if make_task(t_).description in first]
@@ -197,9 +226,11 @@ def write_report(out: Path, results: dict) -> None:
         lines += ["", "| method | " + " | ".join(tasks) + " | mean |", "|---" * (len(tasks) + 2) + "|"]
         lines += [f"| {m} | " + " | ".join(f"{r['per_task'][t]:.2f}" for t in tasks) + f" | {r['mean']:.2f} |"
                   for m, r in results["methods"].items()]
-        seg = results["segmentation"]
-        lines += ["", f"Segmentation of the one-shot demonstrations: accuracy {seg['accuracy']:.3f}, mean IoU "
-                  f"{seg['mean_iou']:.3f}, edit {seg['edit']:.1f}, F1@50 {seg['f1@50']:.3f}"]
+        seg, dec = results["segmentation"], results["decoder"]
+        lines += ["", f"Segmentation of the one-shot demonstrations ({dec['chosen']} decoder): accuracy {seg['accuracy']:.3f}, "
+                  f"mean IoU {seg['mean_iou']:.3f}, edit {seg['edit']:.1f}, F1@50 {seg['f1@50']:.3f}",
+                  "Development demonstrations (seeds from {}, which chose it): ".format(dec["development_seeds"])
+                  + "; ".join(f"{d} accuracy {m['accuracy']:.3f} / mean IoU {m['mean_iou']:.3f}" for d, m in dec["development"].items())]
     else:
         lines += ["", "No long-horizon task exists in the simulator yet: methods (a)-(c) did not run."]
     (out / "table.md").write_text("\n".join(lines) + "\n")

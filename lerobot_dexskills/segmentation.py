@@ -24,6 +24,7 @@ from lerobot_dexskills.evaluation.semi_markov import DurationPrior, decode, gram
 from lerobot_dexskills.evaluation.smoothing import smooth_offline
 from lerobot_dexskills.layout import check_feature_layout
 from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy
+from lerobot_dexskills.skills import NUM_SKILLS
 
 _KEY_RE = re.compile(r"^(LH_\d+):")
 
@@ -205,20 +206,28 @@ def predictions_frame(preds: list[EpisodePrediction]) -> pd.DataFrame:
     ], ignore_index=True)
 
 
-MIN_PLAN_SEGMENT_S = 0.5  # predicted segments shorter than this are not steps of a plan
+MIN_PLAN_FRACTION = 0.5  # a predicted run shorter than this fraction of its skill's median duration is no plan step
 
 
-def plan_from_labels(labels: np.ndarray, *, fps: float = 20.0, min_segment_s: float = MIN_PLAN_SEGMENT_S) -> list[int]:
+def plan_min_frames(policy: DexSkillsPolicy) -> np.ndarray:
+    """Per skill, the shortest predicted run that `plan_from_labels` keeps as a plan step (frames):
+    `MIN_PLAN_FRACTION` of the skill's median demonstrated duration, so a 0.3 s simulated touch and
+    a 3 s human wipe are judged alike."""
+    return MIN_PLAN_FRACTION * policy.skill_duration_s.cpu().numpy() * policy.config.fps
+
+
+def plan_from_labels(labels: np.ndarray, min_frames: np.ndarray | float) -> list[int]:
     """The skill sequence of a segmented demonstration, as a plan: the runs of equal labels, with
-    runs shorter than `min_segment_s` dropped (a flicker between two segments is not a skill the
-    robot should execute) and neighbours that become equal merged. If every run is short, the
-    longest is kept."""
+    runs shorter than `min_frames` (one number, or per skill index: `plan_min_frames`) dropped (a
+    flicker between two segments is not a skill the robot should execute) and neighbours that
+    become equal merged. If every run is short, the longest is kept."""
     labels = np.asarray(labels)
     if labels.ndim != 1 or not len(labels):
         raise ValueError(f"labels must be a non-empty 1-D array, got shape {labels.shape}")
     change = np.flatnonzero(np.diff(labels)) + 1
     starts, ends = np.r_[0, change], np.r_[change, len(labels)]
-    keep = (ends - starts) >= min_segment_s * fps
+    shortest = np.broadcast_to(np.asarray(min_frames, dtype=float), (NUM_SKILLS,))[labels[starts]]
+    keep = (ends - starts) >= shortest
     if not keep.any():
         keep[int(np.argmax(ends - starts))] = True
     plan: list[int] = []

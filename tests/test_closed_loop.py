@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -16,7 +17,7 @@ from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
 from lerobot_dexskills.envs.tasks import make_task
 from lerobot_dexskills.evaluation.sim_eval import _episode_end, _episode_trace, evaluate_in_sim
 from lerobot_dexskills.recording import record, record_episode
-from lerobot_dexskills.segmentation import plan_from_labels
+from lerobot_dexskills.segmentation import plan_from_labels, plan_min_frames
 from lerobot_dexskills.skills import skill
 
 SKILLS = ["reach", "grasp"]
@@ -90,7 +91,19 @@ def test_episode_trace_rules():
 
 
 def test_plan_from_labels_drops_short_flickers():
-    assert plan_from_labels(np.array([0] * 20 + [3] * 4 + [0] * 20 + [1] * 30)) == [0, 1]
-    assert plan_from_labels(np.array([2] * 5 + [4] * 3)) == [2]
+    assert plan_from_labels(np.array([0] * 20 + [3] * 4 + [0] * 20 + [1] * 30), 10) == [0, 1]
+    assert plan_from_labels(np.array([2] * 5 + [4] * 3), 10) == [2]
+    # Per skill: a 4-frame run of a skill whose runs may be that short is a step; a 4-frame flicker of a long one is not.
+    shortest = np.full(20, 10.0)
+    shortest[3] = 3.0
+    assert plan_from_labels(np.array([0] * 20 + [3] * 4 + [1] * 30 + [5] * 4 + [1] * 5), shortest) == [0, 3, 1]
     with pytest.raises(ValueError, match="non-empty"):
-        plan_from_labels(np.array([], dtype=int))
+        plan_from_labels(np.array([], dtype=int), 10)
+
+
+def test_plan_min_frames_is_half_each_skills_median_duration():
+    import torch
+
+    durations = torch.linspace(0.2, 4.0, 20)  # s: what a trained policy holds in skill_duration_s
+    policy = SimpleNamespace(skill_duration_s=durations, config=SimpleNamespace(fps=20))
+    np.testing.assert_allclose(plan_min_frames(policy), 0.5 * durations.numpy() * 20)
