@@ -137,11 +137,13 @@ class RecordingInterrupted(RuntimeError):
 
 def record_episode(env: DexSkillsSimEnv, task: str, seed: int) -> list[dict] | None:
     """One attempt of `task`'s expert from `reset(seed)` on `env` (an env of `task`): its
-    frames if it succeeds, else None. A long-horizon expert hands from one skill's expert to
+    frames if it succeeds from a start whose preceding skills met their goals, else None. A long-horizon expert hands from one skill's expert to
     the next when that skill's goal is met; each frame's `skill.index` is the skill executing."""
     if env.task != task:
         raise ValueError(f"record_episode: the env runs {env.task!r}, not {task!r}")
     obs, info = env.reset(seed=seed)
+    if not env._task.prepared:  # the skills run at reset missed a goal: not the start this task demonstrates
+        return None
     controller = env._task.expert()  # the chain of the task's skill experts (one for a primitive task)
     frames = []
     for _ in range(env._task.episode_length):

@@ -30,12 +30,13 @@ def test_tasks_come_from_the_taxonomy():
     for name in groups["skills"]:
         (skill,) = TASKS[name].skills
         assert TASKS[name].description == skill and name.startswith(skill)
-    # Every skill of a long-horizon task is demonstrated alone from the start that task gives it.
-    starts = {(TASKS[n].skills[0], TASKS[n].object_name, TASKS[n].prep[-1] if TASKS[n].prep else None) for n in groups["skills"]}
+    # Every skill of a long-horizon task is demonstrated alone from the start that task gives it:
+    # the task's own start and its skills before it run at reset.
+    starts = {(TASKS[n].skills[0], TASKS[n].object_name, tuple(TASKS[n].prep)) for n in groups["skills"]}
     for name in groups["long_horizon"]:
         task = TASKS[name]
-        for before, s in zip([task.prep[-1] if task.prep else None, *task.skills], task.skills):
-            assert (s, task.object_name, before) in starts, (name, s, before)
+        for i, s in enumerate(task.skills):
+            assert (s, task.object_name, (*task.prep, *task.skills[:i])) in starts, (name, s)
     assert {"task_d", "task_h", "task_i", "task_k", "task_m"} <= set(groups["long_horizon"])
 
 

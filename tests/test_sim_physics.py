@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
+from lerobot_dexskills.envs.tasks import TASKS
 from lerobot_dexskills.recording import task_groups
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS
 from lerobot_dexskills.sim.scene import ARM_COLLISION_LINKS, build_model
@@ -39,7 +40,10 @@ def quiet_safety_log():
 
 
 # Known expert failures, measured (bench_sim_skills): recordings discard the failed attempts.
-KNOWN_FAILURES = {"wipe_back_package_after_touch": "wiping back across the stiff package tips it (task B, issue 12): 1/10 seeds"}
+# Wiping back across the stiff package tips it (task B, issue 12): 1 of 5 seeds succeeds, and
+# so do the starts that run it first.
+KNOWN_FAILURES = {t: "task B's wipe back tips the package (issue 12)" for t in task_groups()["skills"]
+                  if TASKS[t].object_name == "package" and "wipe_back" in [*TASKS[t].prep, *TASKS[t].skills]}
 
 
 @pytest.mark.parametrize("task", [pytest.param(t, marks=pytest.mark.xfail(reason=KNOWN_FAILURES[t])) if t in KNOWN_FAILURES else t

@@ -11,12 +11,12 @@ expert's progress.
   pre_grasp before grasp), reached by running their experts at reset (those steps are not
   part of the episode). Objects are never teleported into the hand; only the robot is
   placed, at a pose without contact, before those experts run.
-- Primitive task in a context (`grasp_bottle`, `pre_grasp_package_after_touch`): the same
-  skill on another object or after another skill, for every (skill, object, preceding
-  skill) that a long-horizon task below uses, so that each skill is demonstrated from
-  every start the long-horizon tasks give it (a wrist turn included where the preceding
-  skill holds the hand differently). Its description is the skill's name, as the plain
-  primitive's.
+- Primitive task in a context (`grasp_bottle`, `pre_grasp_in_task_k`): the same skill on
+  another object (its natural preceding skills run first) or from where a long-horizon task
+  below gives it (that task's start and its skills before this one run first, by their
+  experts): each skill is demonstrated from every start the long-horizon tasks give it, a
+  wrist turn included where the skill before it holds the hand differently. Its
+  description is the skill's name, as the plain primitive's.
 - Long-horizon task `task_a` ... `task_t`: `skills.TASKS[letter]`, its object, its skills,
   started likewise from what its first skill's preceding skills leave (J and M start with
   a grasp, O and T with a lift, H shakes a lifted package).
@@ -54,19 +54,27 @@ def preceding(name: str) -> list[str]:
     return [*preceding(before), before] if before else []
 
 
+def _expert_steps(skills: list[str] | tuple[str, ...], hands: list[str]) -> int:
+    """The experts' longest run through `skills` (`SimSkill.steps`), with a wrist turn
+    (`reorient.STEPS`) wherever consecutive `hands` differ (`hands` may start with the hand held before)."""
+    turns = sum(a != b for a, b in zip(hands, hands[1:], strict=False))
+    return sum(SIM_SKILLS[s].steps for s in skills) + turns * reorient.STEPS
+
+
 class Task:
     """One task: object, start condition (`prep` skills run at reset), skills, success."""
 
-    def __init__(self, name: str, description: str, object_name: str, skills: tuple[str, ...], after: str | None = None):
+    def __init__(self, name: str, description: str, object_name: str, skills: tuple[str, ...],
+                 prep: tuple[str, ...] | None = None):
         self.name, self.description, self.object_name = name, description, object_name
         self.skills = list(skills)
         self.primitive = len(skills) == 1 and not name.startswith("task_")
-        # The skills run at reset: those naturally before the first skill, or `after` and its own.
-        self.prep = [*preceding(after), after] if after else preceding(skills[0])
+        # The skills run at reset: `prep`, or those naturally before the first skill.
+        self.prep = list(prep) if prep is not None else preceding(skills[0])
         hands = [SIM_SKILLS[s].hand for s in [*self.prep, *skills]]
         episode_hands = hands[max(len(self.prep) - 1, 0):]  # from the hand the prep leaves
-        turns = sum(a != b for a, b in zip(episode_hands, episode_hands[1:], strict=False))
-        self.episode_length = math.ceil(1.5 * (sum(SIM_SKILLS[s].steps for s in skills) + turns * reorient.STEPS))
+        self.episode_length = math.ceil(1.5 * _expert_steps(skills, episode_hands))
+        self.prep_budget = 2 * _expert_steps(self.prep, hands[: len(self.prep)])  # steps the prep may take at reset
         self.hand, self.start_hand = hands[0], episode_hands[0]
 
     def reset(self, env: DexSkillsSimEnv, rng: np.random.Generator) -> None:
@@ -89,8 +97,7 @@ class Task:
         if self.prep:  # the preceding skills' chain, judged as an episode's is
             self._begin_chain(env, self.prep)
             expert = ChainExpert(self.chain, lambda: self.skills_done, self._flange_rot, prep_rng)
-            budget = 2 * sum(SIM_SKILLS[s].steps for s in self.prep)
-            self.prepared = env.run_expert(expert, lambda: self.is_success(env), budget) < budget
+            self.prepared = env.run_expert(expert, lambda: self.is_success(env), self.prep_budget) < self.prep_budget
             self._flange_rot = expert.flange_rot  # where the chain left the wrist
         self._begin_chain(env, self.skills)
 
@@ -130,21 +137,27 @@ class Task:
                            start_hand=self.start_hand)
 
 
-def _available() -> dict[str, tuple[str, str, tuple[str, ...], str | None]]:
-    """name -> (description, object, skills, preceding skill) of every task the simulator can run."""
+def _available() -> dict[str, tuple[str, str, tuple[str, ...], tuple[str, ...] | None]]:
+    """name -> (description, object, skills, skills run at reset; None: the natural ones) of every
+    task the simulator can run."""
     long_horizon = {f"task_{letter.lower()}": (f"task {letter} ({t.object})", t.object, t.skills, None)
                     for letter, t in taxonomy.TASKS.items()  # names the task, never its skills (a policy must find them)
                     if all(s in SIM_SKILLS and t.object in SIM_SKILLS[s].objects for s in t.skills)}
-    # Every start a long-horizon task gives a skill: (object, preceding skill; None = the natural one).
-    contexts = {(s, obj, before if before != SIM_SKILLS[s].after else None)
-                for _, obj, chain, _ in long_horizon.values() for before, s in zip((None, *chain), chain, strict=False)}
+    # Every start a long-horizon task gives a skill: its object and everything run before it there.
+    starts: dict[tuple[str, str, tuple[str, ...]], str] = {}  # (skill, object, prep) -> the first task giving it
+    for name, (_, obj, chain, _) in long_horizon.items():
+        for i, s in enumerate(chain):
+            starts.setdefault((s, obj, (*preceding(chain[0]), *chain[:i])), name)
     out = {}
     for s in (s.name for s in taxonomy.SKILLS if s.name in SIM_SKILLS):
         # A primitive task's description is the skill's name: the one-skill plan policies read.
         out[s] = (s, SIM_SKILLS[s].object_name, (s,), None)
-        for _, obj, before in sorted((c for c in contexts if c[0] == s), key=lambda c: (c[1], c[2] or "")):
-            if (obj, before) != (SIM_SKILLS[s].object_name, None):
-                out[f"{s}_{obj}" + (f"_after_{before}" if before else "")] = (s, obj, (s,), before)
+        for (_, obj, prep), task in sorted((k, v) for k, v in starts.items() if k[0] == s):
+            if prep == tuple(preceding(s)):
+                if obj != SIM_SKILLS[s].object_name:
+                    out[f"{s}_{obj}"] = (s, obj, (s,), None)
+            else:
+                out[f"{s}_in_{task}"] = (s, obj, (s,), prep)
     return {**out, **long_horizon}
 
 
