@@ -11,7 +11,7 @@ expert's progress.
   pre_grasp before grasp), reached by running their experts at reset (those steps are not
   part of the episode). Objects are never teleported into the hand; only the robot is
   placed, at a pose without contact, before those experts run.
-- Primitive task in a context (`grasp_bottle`, `pre_grasp_in_task_k`): the same skill on
+- Primitive task in a context (`grasp_bottle`, `pre_grasp_in_task_k_step2`): the same skill on
   another object (its natural preceding skills run first) or from where a long-horizon task
   below gives it (that task's start and its skills before this one run first, by their
   experts): each skill is demonstrated from every start the long-horizon tasks give it, a
@@ -144,10 +144,10 @@ def _available() -> dict[str, tuple[str, str, tuple[str, ...], tuple[str, ...] |
                     for letter, t in taxonomy.TASKS.items()  # names the task, never its skills (a policy must find them)
                     if all(s in SIM_SKILLS and t.object in SIM_SKILLS[s].objects for s in t.skills)}
     # Every start a long-horizon task gives a skill: its object and everything run before it there.
-    starts: dict[tuple[str, str, tuple[str, ...]], str] = {}  # (skill, object, prep) -> the first task giving it
+    starts: dict[tuple[str, str, tuple[str, ...]], str] = {}  # (skill, object, prep) -> the first task step giving it
     for name, (_, obj, chain, _) in long_horizon.items():
         for i, s in enumerate(chain):
-            starts.setdefault((s, obj, (*preceding(chain[0]), *chain[:i])), name)
+            starts.setdefault((s, obj, (*preceding(chain[0]), *chain[:i])), f"{name}_step{i + 1}")
     out = {}
     for s in (s.name for s in taxonomy.SKILLS if s.name in SIM_SKILLS):
         # A primitive task's description is the skill's name: the one-skill plan policies read.
