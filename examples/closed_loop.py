@@ -3,8 +3,8 @@
     python examples/closed_loop.py --output DIR [--quick] [--eval-seed-start S] [--episodes N]
 
 1. `dexskills record --tasks skills`: scripted demonstrations of every primitive skill the
-   simulator has, from every start a long-horizon task gives it (object and preceding skill;
-   seeds 0..N-1 each), one LeRobot dataset: DIR/sim/primitives.
+   simulator has, on every object and from every start a long-horizon task gives it (the task's
+   own prefix run at reset; seeds 0..N-1 each), one LeRobot dataset: DIR/sim/primitives.
 2. `dexskills train` (LeRobot's training loop) on it: the segmenter as for the release, the skill
    bank acting with the robot's 18-d action: DIR/train/checkpoints/last/pretrained_model.
 3. The offline decoder (`paper` smoothing or `semi_markov`) is chosen on development
@@ -20,7 +20,8 @@
    disjoint from every recording seed: (a) oracle plan + oracle transitions, (b) oracle plan +
    automatic transitions, (c) segmented plan + automatic transitions, (d) each skill alone from
    each of its starts (a primitive task), beside the scripted expert on the same seeds; a skill's
-   rate is the mean over its starts, each start's is in results.json under "per_primitive_task". LeRobot's eval_info.json and a per-skill skills.json
+   rate is the mean over its starts, each start's is in results.json under "per_primitive_task".
+   LeRobot's eval_info.json and a per-skill skills.json
    per run under DIR/eval/<method>.
 
 Writes DIR/results.json, DIR/table.md and DIR/success.png. Long-horizon methods are reported for
