@@ -14,6 +14,7 @@ from lerobot.datasets import LeRobotDataset
 from lerobot.scripts.lerobot_record import RecordConfig, record
 from lerobot.teleoperators.config import TeleoperatorConfig
 
+from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
 from lerobot_dexskills.envs.tasks import make_task
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS, OBSERVATION_KEYS, UR5AllegroConfig
 from lerobot_dexskills.teleoperators.dexskills_expert.dexskills_expert import DexSkillsExpert
@@ -106,6 +107,8 @@ def test_expert_needs_the_sim_robot_and_a_known_task(tmp_path):
         TeleoperatorConfig.get_choice_class("dexskills_expert")(task="juggle")
     expert = DexSkillsExpert(TeleoperatorConfig.get_choice_class("dexskills_expert")(calibration_dir=tmp_path))
     expert.connect()
-    with pytest.raises(RuntimeError, match="exactly one connected ur5_allegro with the sim backend"):
+    env = DexSkillsSimEnv("reach", render_mode=None)  # its own robot is private: the expert never drives it
+    with pytest.raises(RuntimeError, match="exactly one connected ur5_allegro with the sim backend.*found 0"):
         expert.get_action()
+    env.close()
     expert.disconnect()

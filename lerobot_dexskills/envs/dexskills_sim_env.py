@@ -71,7 +71,7 @@ class DexSkillsSimEnv(gym.Env):
         self._owns_robot = robot is None
         self.robot = robot or UR5Allegro(config)
         if self._owns_robot:
-            self.robot.connect()
+            self.robot.connect(discoverable=False)
         elif not robot.is_connected:
             raise ValueError("dexskills_sim: the robot passed in must be connected")
         self.sim = self.robot.backend

@@ -168,7 +168,9 @@ class UR5Allegro(Robot):
     def configure(self) -> None:
         """Nothing to configure beyond the config: gains live in the backend."""
 
-    def connect(self, calibrate: bool = True) -> None:
+    def connect(self, calibrate: bool = True, discoverable: bool = True) -> None:
+        """`discoverable`: listed by `connected_robots()`, where an in-process teleoperator finds the
+        robot `lerobot-record` built; an env's private robot is not, so it is never driven by one."""
         if self.is_connected:
             raise DeviceAlreadyConnectedError(f"{self} is already connected")
         if self.config.backend == "auto" and self.backend.name == "sim":
@@ -185,7 +187,8 @@ class UR5Allegro(Robot):
                 logger.warning("%s: no tactile calibration at %s; fingertip forces are not zeroed", self,
                                self.calibration_fpath)  # fmt: skip
         self.sync_targets()
-        _CONNECTED.add(self)
+        if discoverable:
+            _CONNECTED.add(self)
         logger.info("%s connected (backend: %s)", self, self.backend.name)
 
     def sync_targets(self) -> None:
