@@ -7,6 +7,7 @@ import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
 
+from lerobot_dexskills.layout import FEATURE_LAYOUT_VERSION, HAPTIC_KEY, VERSION_KEY
 from lerobot_dexskills.policies.dexskills.configuration_dexskills import DexSkillsConfig
 from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy
 from lerobot_dexskills.policies.dexskills.processor_dexskills import make_dexskills_pre_post_processors
@@ -130,6 +131,55 @@ def test_plan_mode_follows_the_sequence_with_operator_and_auto_transitions():
         auto.select_action(frame(1))
         names.append(auto.current_skill[0].name)
     assert names[:9] == ["reach"] * 9 and names[-1] == "grasp"
+
+
+class TwoEpisodes:
+    """Dataset metadata of two primitive demonstrations: reach (40 frames), grasp (10 frames)."""
+
+    fps = 20
+    episodes = {"episode_index": [0, 1], "tasks": [["reach"], ["grasp"]], "length": [40, 10]}
+    features = {HAPTIC_KEY: {VERSION_KEY: FEATURE_LAYOUT_VERSION}}
+    root = "two_episodes"
+
+
+def test_termination_heads_learn_where_each_demonstration_ends():
+    torch.manual_seed(0)
+    policy = DexSkillsPolicy(tiny_config(dropout=0.0, termination_hidden_dims=(16,)), dataset_meta=TwoEpisodes())
+    frames = [(0, f) for f in range(40)] + [(1, f) for f in range(10)]
+    batch = train_batch(len(frames), tasks=["reach"] * 40 + ["grasp"] * 10)
+    batch["episode_index"] = torch.tensor([e for e, _ in frames])
+    batch["timestamp"] = torch.tensor([f / 20 for _, f in frames])
+    done = policy._goal_reached(batch)  # the last 0.25 s = 5 frames of each episode
+    assert done.tolist() == [0.0] * 35 + [1.0] * 5 + [0.0] * 5 + [1.0] * 5
+    opt = torch.optim.Adam(policy.termination.parameters(), lr=1e-2)
+    for _ in range(300):
+        loss, stats = policy(batch)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    assert stats["termination_loss"] < 0.2
+    phase = policy._phase(torch.round(batch["timestamp"] * 20), policy._labels(batch))
+    p = policy.termination(policy._bank_obs(batch, phase), policy._labels(batch)).squeeze(-1).sigmoid()
+    assert p[done == 1].min() > 0.5 > p[done == 0].max()
+    del batch["episode_index"]
+    with pytest.raises(ValueError, match="needs each frame's `episode_index`"):
+        policy(batch)
+
+
+@pytest.mark.parametrize("head", ["goal reached", "not reached", "untrained"])
+def test_auto_transition_follows_the_termination_head(head):
+    meta = None if head == "untrained" else TwoEpisodes()
+    policy = DexSkillsPolicy(tiny_config(plan="reach,grasp", switch_confidence=None), dataset_meta=meta).eval()
+    policy.skill_duration_s[skill("reach").index] = 1.0  # 20 frames: min 0.5 -> 10 frames, max 1.5 -> 30
+    with torch.no_grad():  # the reach head's output is its bias: "reached" at every frame, or never
+        last = policy.termination.mlps[skill("reach").index][-1]
+        last.weight.zero_()
+        last.bias.fill_(10.0 if head != "not reached" else -10.0)
+    names = []
+    for _ in range(35):
+        policy.select_action(frame(1))
+        names.append(policy.current_skill[0].name)
+    assert names.index("grasp") == (10 if head == "goal reached" else 30)
 
 
 def test_plan_from_the_task_string_and_recognise_mode():

@@ -139,7 +139,7 @@ def evaluate_in_sim(policy_path: str | Path, tasks: list[str], *, n_episodes: in
     output = Path(output)
     output.mkdir(parents=True, exist_ok=True)
     env_cfg = DexSkillsSimEnvConfig(task=",".join(tasks))
-    policy_cfg = PreTrainedConfig.from_pretrained(policy_path, cli_overrides=[f"--{k}={v}" for k, v in (policy_overrides or {}).items()])
+    policy_cfg = PreTrainedConfig.from_pretrained(policy_path, cli_overrides=[f"--{k}={'null' if v is None else v}" for k, v in (policy_overrides or {}).items()])
     policy_cfg.pretrained_path, policy_cfg.device = Path(policy_path), "cpu"
     envs = make_env(env_cfg, n_envs=batch_size)
     policy = make_policy(cfg=policy_cfg, env_cfg=env_cfg)

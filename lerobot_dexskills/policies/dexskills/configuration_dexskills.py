@@ -103,7 +103,12 @@ class DexSkillsConfig(PreTrainedConfig):
             two strokes out and back) passes the same state on the way out and back, and only the
             time tells them apart.
         skill_bank_hidden_dims: hidden widths of each skill's MLP.
-        segmenter_loss_weight / skill_bank_loss_weight: weights of the two parts in `forward`'s loss.
+        termination_hidden_dims: hidden widths of each skill's termination head (the bank's inputs ->
+            "goal reached"; `modeling_dexskills` says how it is trained and why).
+        termination_window_s: the last seconds of each primitive demonstration that count as "goal
+            reached" (a demonstration ends when its goal is met; 0.25 s: 5 frames at 20 fps).
+        segmenter_loss_weight / skill_bank_loss_weight / termination_loss_weight: weights of the parts
+            in `forward`'s loss.
 
     Offline segmentation (`dexskills segment` / `evaluate` / `annotate`: a whole recording at once):
         offline_decoder: `paper`, the authors' frame-wise look-ahead smoothing over `smoothing_window_s`;
@@ -131,7 +136,10 @@ class DexSkillsConfig(PreTrainedConfig):
             `observation.skills_done` (the operator played by the simulator's skill-goal signal).
         min_skill_fraction / max_skill_fraction: the auto rule's bounds, as fractions of a skill's
             median demonstrated duration.
-        switch_confidence: smoothed probability of the next planned skill that triggers an early switch.
+        termination_threshold: termination-head probability that ends a skill early (None: the heads
+            are not consulted).
+        switch_confidence: smoothed segmenter probability of the next planned skill that ends a skill
+            early (None: recognition is not consulted).
         input_clip: online inputs are clipped to +-input_clip in normalised units (training std): far
             outside what training saw the networks' outputs mean nothing (an input of 3e38 gave an
             infinite action); each clipped row counts as a fault.
@@ -169,8 +177,11 @@ class DexSkillsConfig(PreTrainedConfig):
     skill_bank_env_state_dims: int | None = 7
     skill_bank_phase: bool = True
     skill_bank_hidden_dims: tuple[int, ...] = (256, 256)
+    termination_hidden_dims: tuple[int, ...] = (128, 128)
+    termination_window_s: float = 0.25
     segmenter_loss_weight: float = 1.0
     skill_bank_loss_weight: float = 1.0
+    termination_loss_weight: float = 1.0
 
     offline_decoder: str = "paper"
     decoder_duration_log_std: float = 0.6
@@ -184,7 +195,8 @@ class DexSkillsConfig(PreTrainedConfig):
     transition: str = "auto"
     min_skill_fraction: float = 0.5
     max_skill_fraction: float = 1.5
-    switch_confidence: float = 0.6
+    termination_threshold: float | None = 0.5
+    switch_confidence: float | None = 0.6
     input_clip: float = 10.0
 
     optimizer_lr: float = 2e-3
@@ -240,6 +252,11 @@ class DexSkillsConfig(PreTrainedConfig):
             raise ValueError("normalization_std_floor must be positive")
         if not 0 < self.min_skill_fraction <= self.max_skill_fraction:
             raise ValueError("need 0 < min_skill_fraction <= max_skill_fraction")
+        for name in ("termination_threshold", "switch_confidence"):
+            if getattr(self, name) is not None and not 0 < getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be a probability in (0, 1] or None (not consulted), got {getattr(self, name)}")
+        if not self.termination_window_s > 0:
+            raise ValueError(f"termination_window_s must be positive, got {self.termination_window_s}")
         if self.smoothing_window_s <= 0:
             raise ValueError("smoothing_window_s must be positive")
         if self.offline_decoder not in ("paper", "semi_markov"):

@@ -17,9 +17,18 @@ Acting (`select_action`), per batch row:
   it (the paper's operator); with `transition="oracle"` the env's `observation.skills_done` does.
   With `transition="auto"` the rule learned from the demonstrations is: leave skill s once the
   time spent in it reaches `max_skill_fraction` x its median demonstrated duration, or earlier
-  (but after `min_skill_fraction` x that duration) when the segmenter's causally smoothed
+  (but after `min_skill_fraction` x that duration) when s's termination head says its goal is
+  reached (probability >= `termination_threshold`) or the segmenter's causally smoothed
   recognition of the next planned skill reaches `switch_confidence`. A plan naming a skill the
   training data had no demonstration of is refused at `reset()` (before an episode starts).
+
+Termination heads (one small MLP per skill, the bank's inputs -> "goal reached"): a primitive
+demonstration ends when its skill's goal is met, so its last `termination_window_s` are the
+positives and its earlier frames the negatives (binary cross-entropy, the same frames as the bank).
+A skill's duration differs between its starts (a pre-grasp that first turns the wrist takes eight
+times one that does not), which no duration rule can follow; whether the goal is met can be seen.
+They train only where the episode lengths are known (the policy built with `dataset_meta`, as
+`lerobot-train` does) and act only for skills so trained.
 A frame with NaN/Inf values is not used: the row holds its last safe action (zeros, i.e. the
 dataset's mean action, before the first one) and the fault is counted in `faults` and flagged in
 that row's `current_skill`.
@@ -127,6 +136,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         self.bank_in = sum(widths[k] for k in config.bank_keys) + int(config.skill_bank_phase)
         self.action_dim = config.output_features["action"].shape[0]
         self.skill_bank = SkillBank(NUM_SKILLS, self.bank_in, config.skill_bank_hidden_dims, self.action_dim)
+        self.termination = SkillBank(NUM_SKILLS, self.bank_in, config.termination_hidden_dims, 1)
         # Saved in checkpoints: the "pre-trained AE" stage counter and what the demonstrations taught
         # (median duration and number of episodes per skill; -1: trained without dataset metadata).
         self.register_buffer("train_step", torch.zeros((), dtype=torch.long))
@@ -136,6 +146,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         # The dataset's facts win over a checkpoint's when fine-tuning on it (`_load_as_safetensor`).
         self._dataset_facts = (durations.clone(), episodes.clone()) if dataset_meta is not None else None
         self.register_buffer("fabricated_index", _fabricated_frames(dataset_meta), persistent=False)
+        self.register_buffer("episode_length", _episode_lengths(dataset_meta), persistent=False)
         self._plans_by_task = _read_plans(config.plans) if config.plans else None
         self.faults = 0
         self._online_classifier = FrozenClassifier(self.segmenter)  # a plain attribute: not in the state dict
@@ -202,11 +213,17 @@ class DexSkillsPolicy(PreTrainedPolicy):
 
         real = self._released(batch)
         phase = self._phase(self._timestamps(batch) * cfg.fps, labels)
-        actions = self.skill_bank(self._bank_obs(batch, phase)[real], labels[real])
+        bank_obs = self._bank_obs(batch, phase)[real]
+        actions = self.skill_bank(bank_obs, labels[real])
         bank_loss = F.mse_loss(actions, batch["action"][real]) if real.any() else actions.sum() * 0
         stats["skill_bank_loss"] = bank_loss.item()
         stats["skill_bank_frames"] = float(real.float().mean())
         loss = cfg.segmenter_loss_weight * seg_loss + cfg.skill_bank_loss_weight * bank_loss
+        if len(self.episode_length) and real.any():
+            done = self._goal_reached(batch)[real]
+            term = F.binary_cross_entropy_with_logits(self.termination(bank_obs, labels[real]).squeeze(-1), done)
+            loss = loss + cfg.termination_loss_weight * term
+            stats["termination_loss"] = term.item()
         stats["segmenter_loss"] = float(seg_loss.detach()) if isinstance(seg_loss, Tensor) else float(seg_loss)
         if self.training:
             self.train_step += 1
@@ -277,6 +294,16 @@ class DexSkillsPolicy(PreTrainedPolicy):
             return torch.ones(n, dtype=torch.bool, device=batch["action"].device)
         index = torch.as_tensor(batch["index"]).reshape(n).to(self.fabricated_index.device)
         return ~torch.isin(index, self.fabricated_index).to(batch["action"].device)
+
+    def _goal_reached(self, batch: dict) -> Tensor:
+        """1.0 for training frames within `termination_window_s` of their episode's end, else 0.0: [B]
+        (from `episode_index` and `timestamp`, which LeRobot's pipeline keeps; `frame_index` it drops)."""
+        if "episode_index" not in batch:
+            raise ValueError("training the termination heads needs each frame's `episode_index` (LeRobot datasets have it); none was given")
+        episode = torch.as_tensor(batch["episode_index"]).reshape(-1).long().to(self.episode_length.device)
+        frame = torch.round(self._timestamps(batch) * self.config.fps).long().to(self.episode_length.device)
+        left = self.episode_length[episode] - 1 - frame  # frames after this one
+        return (left < max(1, round(self.config.termination_window_s * self.config.fps))).float().to(batch["action"].device)
 
     def _bank_obs(self, batch: dict, phase: Tensor) -> Tensor:
         """The skill bank's observation at the current frame: [B, bank_in] (single frames [B, D]
@@ -484,10 +511,11 @@ class DexSkillsPolicy(PreTrainedPolicy):
                 self._steps_in_skill[skills != self._executed] = 0
         else:
             if cfg.transition == "auto":
-                self._auto_transition(recognised, confidence)
+                goal = self._goal_probability(obs) if cfg.termination_threshold is not None else np.full(n, np.nan)
+                self._auto_transition(recognised, confidence, goal)
             elif cfg.transition == "oracle":
                 self._oracle_transition(batch)
-            skills = np.array([self._plan[r][self._plan_pos[r]] for r in range(n)])
+            skills = self._planned_skills()
         self._executed = skills
         bank_obs = self._bank_obs(obs, self._phase(self._steps_in_skill, skills))
         action = self.skill_bank(bank_obs.nan_to_num(0.0, 0.0, 0.0), skills)
@@ -504,6 +532,17 @@ class DexSkillsPolicy(PreTrainedPolicy):
                               for s, c, f in zip(skills, confidence, faulted.tolist())]
         return action
 
+    def _planned_skills(self) -> np.ndarray:
+        return np.array([plan[pos] for plan, pos in zip(self._plan, self._plan_pos)])
+
+    def _goal_probability(self, obs: dict[str, Tensor]) -> np.ndarray:
+        """Each row's termination-head probability that its planned skill's goal is reached at
+        this frame (NaN for skills whose head was not trained, see the module docstring)."""
+        skills = self._planned_skills()
+        bank_obs = self._bank_obs(obs, self._phase(self._steps_in_skill, skills)).nan_to_num(0.0, 0.0, 0.0)
+        p = self.termination(bank_obs, skills).squeeze(-1).sigmoid().cpu().numpy()
+        return np.where(self.skill_episodes.cpu().numpy()[skills] > 0, p, np.nan)
+
     def _oracle_transition(self, batch: dict) -> None:
         """Plan position = the env's count of completed skills (the last skill once all are done)."""
         if SKILLS_DONE not in batch:
@@ -514,7 +553,8 @@ class DexSkillsPolicy(PreTrainedPolicy):
             if pos != self._plan_pos[r]:
                 self._plan_pos[r], self._steps_in_skill[r] = pos, 0
 
-    def _auto_transition(self, recognised: np.ndarray, confidence: np.ndarray) -> None:
+    def _auto_transition(self, recognised: np.ndarray, confidence: np.ndarray, goal: np.ndarray) -> None:
+        """The auto rule of the module docstring; `goal`: each row's termination probability."""
         cfg = self.config
         for r in range(len(self._plan)):
             plan, pos = self._plan[r], self._plan_pos[r]
@@ -522,10 +562,9 @@ class DexSkillsPolicy(PreTrainedPolicy):
                 continue
             elapsed = self._steps_in_skill[r] / cfg.fps
             duration = float(self.skill_duration_s[plan[pos]])
-            nxt = plan[pos + 1]
-            if elapsed >= cfg.max_skill_fraction * duration or (
-                elapsed >= cfg.min_skill_fraction * duration and recognised[r] == nxt and confidence[r] >= cfg.switch_confidence
-            ):
+            recognised_next = cfg.switch_confidence is not None and recognised[r] == plan[pos + 1] and confidence[r] >= cfg.switch_confidence
+            goal_reached = cfg.termination_threshold is not None and goal[r] >= cfg.termination_threshold  # NaN: untrained
+            if elapsed >= cfg.max_skill_fraction * duration or (elapsed >= cfg.min_skill_fraction * duration and (recognised_next or goal_reached)):
                 self._advance(r)
 
 
@@ -544,6 +583,15 @@ def _skill_facts(dataset_meta, fps: int) -> tuple[Tensor, Tensor]:
     for s, ls in lengths.items():
         durations[s], episodes[s] = float(np.median(ls)) / fps, len(ls)
     return durations, episodes
+
+
+def _episode_lengths(dataset_meta) -> Tensor:
+    """Frames of each episode, by episode index (empty without metadata)."""
+    if dataset_meta is None or getattr(dataset_meta, "episodes", None) is None:
+        return torch.zeros(0, dtype=torch.long)
+    lengths = torch.zeros(max(dataset_meta.episodes["episode_index"]) + 1, dtype=torch.long)
+    lengths[list(dataset_meta.episodes["episode_index"])] = torch.tensor(list(dataset_meta.episodes["length"]), dtype=torch.long)
+    return lengths
 
 
 def _fabricated_frames(dataset_meta) -> Tensor:
