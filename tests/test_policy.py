@@ -100,15 +100,26 @@ def test_training_needs_skill_labels():
         policy(batch)
 
 
-def test_padded_windows_are_left_out_of_the_segmenter_loss():
-    policy = DexSkillsPolicy(tiny_config(dropout=0.0, input_noise_std=0.0, offset_noise_std=0.0)).eval()
+@pytest.mark.parametrize("label_padded", [True, False])
+def test_padded_windows_are_labelled_but_not_reconstructed(label_padded):
+    policy = DexSkillsPolicy(tiny_config(dropout=0.0, input_noise_std=0.0, offset_noise_std=0.0, scale_noise_std=0.0,
+                                         label_padded_windows=label_padded)).eval()
     batch = train_batch()
-    clean, _ = policy(batch)
-    batch["observation.state_is_pad"][0, 0] = True
-    batch["observation.state"][0] += 1000
-    batch["observation.haptic_features"][0] += 1000
-    padded, stats = policy(batch)
-    assert np.isfinite(stats["segmenter_loss"]) and stats["segmenter_loss"] < 100
+    batch["observation.state_is_pad"][0, 0] = True  # row 0's t-4 frame lies before its episode's start
+    _, padded = policy(batch)
+    batch["observation.state"][0, 0] += 5
+    _, moved = policy(batch)
+    assert moved["reconstruction_loss"] == padded["reconstruction_loss"]  # row 0 is left out of it
+    assert (moved["classification_loss"] != padded["classification_loss"]) == label_padded
+    batch["observation.state_is_pad"][0, 0] = False
+    batch["observation.state_is_pad"][1, -1] = True  # row 1's t+2 target frame lies past its episode's end
+    _, end = policy(batch)
+    batch["observation.state"][1, -1] += 5
+    _, end_moved = policy(batch)
+    assert end_moved["reconstruction_loss"] == end["reconstruction_loss"]  # its target is not reconstructed
+    batch["observation.state"][1, 0] += 5
+    _, input_moved = policy(batch)
+    assert input_moved["classification_loss"] != end_moved["classification_loss"]  # its real input is labelled
 
 
 def test_plan_mode_follows_the_sequence_with_operator_and_auto_transitions():
@@ -149,8 +160,11 @@ def test_termination_heads_learn_where_each_demonstration_ends():
     batch = train_batch(len(frames), tasks=["reach"] * 40 + ["grasp"] * 10)
     batch["episode_index"] = torch.tensor([e for e, _ in frames])
     batch["timestamp"] = torch.tensor([f / 20 for _, f in frames])
-    done = policy._goal_reached(batch)  # the last 0.25 s = 5 frames of each episode
-    assert done.tolist() == [0.0] * 35 + [1.0] * 5 + [0.0] * 5 + [1.0] * 5
+    done = policy._goal_reached(batch)  # the last frame of each episode: its action meets the goal
+    assert done.tolist() == [0.0] * 39 + [1.0] + [0.0] * 9 + [1.0]
+    policy.config.termination_window_s = 0.25
+    assert policy._goal_reached(batch).tolist() == [0.0] * 35 + [1.0] * 5 + [0.0] * 5 + [1.0] * 5  # 5 frames
+    policy.config.termination_window_s = 0.05
     opt = torch.optim.Adam(policy.termination.parameters(), lr=1e-2)
     for _ in range(300):
         loss, stats = policy(batch)
@@ -179,7 +193,7 @@ def test_auto_transition_follows_the_termination_head(head):
     for _ in range(35):
         policy.select_action(frame(1))
         names.append(policy.current_skill[0].name)
-    assert names.index("grasp") == (10 if head == "goal reached" else 30)
+    assert names.index("grasp") == (11 if head == "goal reached" else 31)  # decided after frame 10 / 30
 
 
 def test_plan_from_the_task_string_and_recognise_mode():

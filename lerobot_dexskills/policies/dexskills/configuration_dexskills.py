@@ -70,6 +70,12 @@ class DexSkillsConfig(PreTrainedConfig):
             source on unseen recordings.
         input_noise_std: i.i.d. Gaussian noise added to the input window only in training.
         label_smoothing: cross-entropy label smoothing.
+        label_padded_windows: train the label decoder on every frame, windows reaching before the
+            episode's start included (edge-padded, as the first frames of every recording are when
+            it is segmented); False: only windows of real frames. Frames whose target window
+            reaches past the episode's end are always labelled (their input is real); only the
+            reconstruction loss leaves them out. Without this a skill demonstrated in 6 frames
+            (a pre-grasp from rest) has no labelled frame at all.
         reconstruction_weight / classification_weight: weights of MSE(target window) and CE(skill).
         pretrain_steps: for `pretrained_ae`, optimiser steps of AE-only training before the label
             decoder is trained alone on the frozen encoder (the step counter is saved in checkpoints).
@@ -106,7 +112,8 @@ class DexSkillsConfig(PreTrainedConfig):
         termination_hidden_dims: hidden widths of each skill's termination head (the bank's inputs ->
             "goal reached"; `modeling_dexskills` says how it is trained and why).
         termination_window_s: the last seconds of each primitive demonstration that count as "goal
-            reached" (a demonstration ends when its goal is met; 0.25 s: 5 frames at 20 fps).
+            reached" (a demonstration ends when its goal is met: its last frame's action meets it;
+            0.05 s is that frame at 20 fps; a wider window ends skills that many frames early).
         segmenter_loss_weight / skill_bank_loss_weight / termination_loss_weight: weights of the parts
             in `forward`'s loss.
 
@@ -166,6 +173,7 @@ class DexSkillsConfig(PreTrainedConfig):
     scale_noise_std: float = 0.1
     input_noise_std: float = 0.1
     label_smoothing: float = 0.1
+    label_padded_windows: bool = True
     reconstruction_weight: float = 1.0
     classification_weight: float = 1.0
     pretrain_steps: int = 279  # half the default schedule
@@ -178,7 +186,7 @@ class DexSkillsConfig(PreTrainedConfig):
     skill_bank_phase: bool = True
     skill_bank_hidden_dims: tuple[int, ...] = (256, 256)
     termination_hidden_dims: tuple[int, ...] = (128, 128)
-    termination_window_s: float = 0.25
+    termination_window_s: float = 0.05
     segmenter_loss_weight: float = 1.0
     skill_bank_loss_weight: float = 1.0
     termination_loss_weight: float = 1.0

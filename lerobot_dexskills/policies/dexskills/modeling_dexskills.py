@@ -23,8 +23,9 @@ Acting (`select_action`), per batch row:
   training data had no demonstration of is refused at `reset()` (before an episode starts).
 
 Termination heads (one small MLP per skill, the bank's inputs -> "goal reached"): a primitive
-demonstration ends when its skill's goal is met, so its last `termination_window_s` are the
-positives and its earlier frames the negatives (binary cross-entropy, the same frames as the bank).
+demonstration ends when its skill's goal is met, so its last `termination_window_s` (by default
+its last frame, whose action meets the goal) are the positives and its earlier frames the
+negatives (binary cross-entropy, the same frames as the bank).
 A skill's duration differs between its starts (a pre-grasp that first turns the wrist takes eight
 times one that does not), which no duration rule can follow; whether the goal is met can be seen.
 They train only where the episode lengths are known (the policy built with `dataset_meta`, as
@@ -193,6 +194,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         labels = self._labels(batch)
         x, target, valid = self._windows(batch)
         cfg = self.config
+        labelled = torch.ones_like(valid) if cfg.label_padded_windows else self._input_real(batch)
         if self.training:
             x, target = self._augment(x, target)
         out = self.segmenter(x)
@@ -202,14 +204,14 @@ class DexSkillsPolicy(PreTrainedPolicy):
             logits = self.segmenter.label_head(self.segmenter.label_trunk(out.latent.detach()))
         else:
             logits = out.logits
-        ce = F.cross_entropy(logits[valid], labels[valid], label_smoothing=cfg.label_smoothing) if valid.any() else logits.sum() * 0
+        ce = F.cross_entropy(logits[labelled], labels[labelled], label_smoothing=cfg.label_smoothing) if labelled.any() else logits.sum() * 0
         seg_loss = 0 if pretraining else cfg.classification_weight * ce
         if out.reconstruction is not None and (cfg.variant != "pretrained_ae" or pretraining):
             mse = F.mse_loss(out.reconstruction[valid], target[valid]) if valid.any() else out.reconstruction.sum() * 0
             seg_loss = seg_loss + cfg.reconstruction_weight * mse
             stats["reconstruction_loss"] = mse.item()
         stats["classification_loss"] = ce.item()
-        stats["segmenter_accuracy"] = (logits[valid].argmax(-1) == labels[valid]).float().mean().item() if valid.any() else math.nan
+        stats["segmenter_accuracy"] = (logits[labelled].argmax(-1) == labels[labelled]).float().mean().item() if labelled.any() else math.nan
 
         real = self._released(batch)
         phase = self._phase(self._timestamps(batch) * cfg.fps, labels)
@@ -265,7 +267,8 @@ class DexSkillsPolicy(PreTrainedPolicy):
         return torch.cat(parts, dim=-1)
 
     def _windows(self, batch: dict) -> tuple[Tensor, Tensor, Tensor]:
-        """Input window, decoder target window and the rows whose frames are all real (no padding)."""
+        """Input window, decoder target window and the rows whose input and target frames are all
+        real (no padding): the frames the reconstruction loss is computed on."""
         cfg = self.config
         pos = {d: i for i, d in enumerate(cfg.observation_delta_indices)}
         for key in cfg.segmenter_keys:
@@ -281,11 +284,20 @@ class DexSkillsPolicy(PreTrainedPolicy):
             needed = cfg.observation_delta_indices
         else:
             target = x
-        valid = torch.ones(x.shape[0], dtype=torch.bool, device=x.device)
-        for key in cfg.segmenter_keys:
+        return x, target, self._real(batch, needed)
+
+    def _input_real(self, batch: dict) -> Tensor:
+        """Rows whose input window frames are all real (no padding before the episode's start)."""
+        return self._real(batch, self.config.input_indices)
+
+    def _real(self, batch: dict, offsets: list[int]) -> Tensor:
+        pos = {d: i for i, d in enumerate(self.config.observation_delta_indices)}
+        n = batch[self.config.segmenter_keys[0]].shape[0]
+        real = torch.ones(n, dtype=torch.bool, device=batch[self.config.segmenter_keys[0]].device)
+        for key in self.config.segmenter_keys:
             if (pad := batch.get(f"{key}_is_pad")) is not None:
-                valid &= ~pad[:, [pos[d] for d in needed]].any(-1)
-        return x, target, valid
+                real &= ~pad[:, [pos[d] for d in offsets]].any(-1)
+        return real
 
     def _released(self, batch: dict) -> Tensor:
         """Rows that are real demonstration frames (not rebuilt edge frames, see the module docstring)."""
@@ -510,10 +522,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
             if self._executed is not None:
                 self._steps_in_skill[skills != self._executed] = 0
         else:
-            if cfg.transition == "auto":
-                goal = self._goal_probability(obs) if cfg.termination_threshold is not None else np.full(n, np.nan)
-                self._auto_transition(recognised, confidence, goal)
-            elif cfg.transition == "oracle":
+            if cfg.transition == "oracle":
                 self._oracle_transition(batch)
             skills = self._planned_skills()
         self._executed = skills
@@ -530,17 +539,19 @@ class DexSkillsPolicy(PreTrainedPolicy):
         self._last_action = action
         self.current_skill = [CurrentSkill(int(s), SKILLS[int(s)].name, float(c), bool(f))
                               for s, c, f in zip(skills, confidence, faulted.tolist())]
+        if cfg.mode == "plan" and cfg.transition == "auto":  # decides the next frame's skill
+            self._auto_transition(recognised, confidence, self._goal_probability(bank_obs, skills))
         return action
 
     def _planned_skills(self) -> np.ndarray:
         return np.array([plan[pos] for plan, pos in zip(self._plan, self._plan_pos)])
 
-    def _goal_probability(self, obs: dict[str, Tensor]) -> np.ndarray:
-        """Each row's termination-head probability that its planned skill's goal is reached at
-        this frame (NaN for skills whose head was not trained, see the module docstring)."""
-        skills = self._planned_skills()
-        bank_obs = self._bank_obs(obs, self._phase(self._steps_in_skill, skills)).nan_to_num(0.0, 0.0, 0.0)
-        p = self.termination(bank_obs, skills).squeeze(-1).sigmoid().cpu().numpy()
+    def _goal_probability(self, bank_obs: Tensor, skills: np.ndarray) -> np.ndarray:
+        """Each row's termination-head probability that this frame is its skill's last (NaN where
+        the head is not consulted or was not trained, see the module docstring)."""
+        if self.config.termination_threshold is None:
+            return np.full(len(skills), np.nan)
+        p = self.termination(bank_obs.nan_to_num(0.0, 0.0, 0.0), skills).squeeze(-1).sigmoid().cpu().numpy()
         return np.where(self.skill_episodes.cpu().numpy()[skills] > 0, p, np.nan)
 
     def _oracle_transition(self, batch: dict) -> None:
@@ -554,7 +565,8 @@ class DexSkillsPolicy(PreTrainedPolicy):
                 self._plan_pos[r], self._steps_in_skill[r] = pos, 0
 
     def _auto_transition(self, recognised: np.ndarray, confidence: np.ndarray, goal: np.ndarray) -> None:
-        """The auto rule of the module docstring; `goal`: each row's termination probability."""
+        """The auto rule of the module docstring, after a frame's action: a row whose skill ends
+        moves on at its next frame. `goal`: each row's termination probability."""
         cfg = self.config
         for r in range(len(self._plan)):
             plan, pos = self._plan[r], self._plan_pos[r]
@@ -565,7 +577,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
             recognised_next = cfg.switch_confidence is not None and recognised[r] == plan[pos + 1] and confidence[r] >= cfg.switch_confidence
             goal_reached = cfg.termination_threshold is not None and goal[r] >= cfg.termination_threshold  # NaN: untrained
             if elapsed >= cfg.max_skill_fraction * duration or (elapsed >= cfg.min_skill_fraction * duration and (recognised_next or goal_reached)):
-                self._advance(r)
+                self._advance(r, steps=-1)
 
 
 def _skill_facts(dataset_meta, fps: int) -> tuple[Tensor, Tensor]:
