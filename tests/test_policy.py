@@ -136,7 +136,7 @@ def test_plan_mode_follows_the_sequence_with_operator_and_auto_transitions():
     assert [c.name for c in policy.current_skill] == ["reach"] * 3
 
     auto = DexSkillsPolicy(tiny_config(plan="reach,grasp", transition="auto", max_skill_fraction=1.0)).eval()
-    auto.skill_duration_s[skill("reach").index] = 0.5  # 10 frames at 20 fps
+    auto.skill_longest_s[skill("reach").index] = 0.5  # 10 frames at 20 fps: left after 10 frames at the latest
     names = []
     for _ in range(15):
         auto.select_action(frame(1))
@@ -173,7 +173,7 @@ def test_termination_heads_learn_where_each_demonstration_ends():
         opt.step()
     assert stats["termination_loss"] < 0.2
     phase = policy._phase(torch.round(batch["timestamp"] * 20), policy._labels(batch))
-    p = policy.termination(policy._bank_obs(batch, phase), policy._labels(batch)).squeeze(-1).sigmoid()
+    p = policy._termination_logits(policy._bank_obs(batch, phase), policy._labels(batch)).sigmoid()
     assert p[done == 1].min() > 0.5 > p[done == 0].max()
     del batch["episode_index"]
     with pytest.raises(ValueError, match="needs each frame's `episode_index`"):
@@ -184,7 +184,8 @@ def test_termination_heads_learn_where_each_demonstration_ends():
 def test_auto_transition_follows_the_termination_head(head):
     meta = None if head == "untrained" else TwoEpisodes()
     policy = DexSkillsPolicy(tiny_config(plan="reach,grasp", switch_confidence=None), dataset_meta=meta).eval()
-    policy.skill_duration_s[skill("reach").index] = 1.0  # 20 frames: min 0.5 -> 10 frames, max 1.5 -> 30
+    policy.skill_duration_s[skill("reach").index] = 1.0  # median 20 frames: an early end after 0.5 x 20 = 10
+    policy.skill_longest_s[skill("reach").index] = 1.0  # longest 20 frames: left after 1.5 x 20 = 30 at the latest
     with torch.no_grad():  # the reach head's output is its bias: "reached" at every frame, or never
         last = policy.termination.mlps[skill("reach").index][-1]
         last.weight.zero_()

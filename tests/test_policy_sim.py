@@ -127,7 +127,7 @@ def test_plan_mode_acts_on_the_robot_and_advances_by_itself(trained, sim):
     policy.config.max_skill_fraction = 1.0
     policy.reset()
     episode = frames(sim)["episode_0"]
-    reach_frames = round(float(policy.skill_duration_s[REACH]) * policy.config.fps)
+    reach_frames = round(float(policy.skill_longest_s[REACH]) * policy.config.fps)  # left then at the latest
     names = []
     for t in range(reach_frames + 5):
         i = t % len(episode["frame_index"])
@@ -135,7 +135,7 @@ def test_plan_mode_acts_on_the_robot_and_advances_by_itself(trained, sim):
         action = post(policy.select_action(pre(obs)))
         assert action.shape == (1, 18) and torch.isfinite(action).all()
         names.append(policy.current_skill[0].name)
-    assert names[0] == "reach" and names[-1] == "grasp" and names.index("grasp") <= reach_frames
+    assert names[0] == "reach" and names[-1] == "grasp" and names.index("grasp") <= reach_frames + 1  # decided after a frame
 
 
 def test_plans_file_and_plans_the_bank_cannot_execute(trained, tmp_path):
@@ -207,6 +207,7 @@ def test_fine_tune_keeps_the_scale_floor_and_takes_the_new_datasets_skill_durati
     policy, _ = load_policy(fine_tuned)
     lengths = list(LeRobotDataset(REPO_ID, root=tuned["dataset"]).meta.episodes["length"])
     assert float(policy.skill_duration_s[REACH]) == pytest.approx(np.median(lengths[0::2]) / 20)
+    assert float(policy.skill_longest_s[REACH]) == pytest.approx(max(lengths[0::2]) / 20)
     assert float(policy.skill_duration_s[REACH]) > float(load_policy(fresh)[0].skill_duration_s[REACH]) + 0.5
     assert int(policy.train_step) == STEPS + 2
 

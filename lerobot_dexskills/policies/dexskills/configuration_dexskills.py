@@ -142,7 +142,8 @@ class DexSkillsConfig(PreTrainedConfig):
             advances only on `policy.next_skill()` (the paper's operator); `oracle` follows the env's
             `observation.skills_done` (the operator played by the simulator's skill-goal signal).
         min_skill_fraction / max_skill_fraction: the auto rule's bounds, as fractions of a skill's
-            median demonstrated duration.
+            median demonstrated duration (the earliest an early end may come) and of its longest
+            demonstration (the latest it is left: a skill's starts can differ eightfold in duration).
         termination_threshold: termination-head probability that ends a skill early (None: the heads
             are not consulted).
         switch_confidence: smoothed segmenter probability of the next planned skill that ends a skill

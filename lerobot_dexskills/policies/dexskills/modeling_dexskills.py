@@ -16,8 +16,8 @@ Acting (`select_action`), per batch row:
   file, else the row's `task` string). With `transition="operator"` only `next_skill()` advances
   it (the paper's operator); with `transition="oracle"` the env's `observation.skills_done` does.
   With `transition="auto"` the rule learned from the demonstrations is: leave skill s once the
-  time spent in it reaches `max_skill_fraction` x its median demonstrated duration, or earlier
-  (but after `min_skill_fraction` x that duration) when s's termination head says its goal is
+  time spent in it reaches `max_skill_fraction` x its longest demonstration, or earlier (but
+  after `min_skill_fraction` x its median demonstrated duration) when s's termination head says its goal is
   reached (probability >= `termination_threshold`) or the segmenter's causally smoothed
   recognition of the next planned skill reaches `switch_confidence`. A plan naming a skill the
   training data had no demonstration of is refused at `reset()` (before an episode starts).
@@ -28,6 +28,7 @@ its last frame, whose action meets the goal) are the positives and its earlier f
 negatives (binary cross-entropy, the same frames as the bank).
 A skill's duration differs between its starts (a pre-grasp that first turns the wrist takes eight
 times one that does not), which no duration rule can follow; whether the goal is met can be seen.
+The heads do not see the phase (a head that does learns the demonstrations' timing, not the goal).
 They train only where the episode lengths are known (the policy built with `dataset_meta`, as
 `lerobot-train` does) and act only for skills so trained.
 A frame with NaN/Inf values is not used: the row holds its last safe action (zeros, i.e. the
@@ -137,15 +138,16 @@ class DexSkillsPolicy(PreTrainedPolicy):
         self.bank_in = sum(widths[k] for k in config.bank_keys) + int(config.skill_bank_phase)
         self.action_dim = config.output_features["action"].shape[0]
         self.skill_bank = SkillBank(NUM_SKILLS, self.bank_in, config.skill_bank_hidden_dims, self.action_dim)
-        self.termination = SkillBank(NUM_SKILLS, self.bank_in, config.termination_hidden_dims, 1)
+        self.termination = SkillBank(NUM_SKILLS, self.bank_in - int(config.skill_bank_phase), config.termination_hidden_dims, 1)
         # Saved in checkpoints: the "pre-trained AE" stage counter and what the demonstrations taught
         # (median duration and number of episodes per skill; -1: trained without dataset metadata).
         self.register_buffer("train_step", torch.zeros((), dtype=torch.long))
-        durations, episodes = _skill_facts(dataset_meta, config.fps)
+        durations, longest, episodes = _skill_facts(dataset_meta, config.fps)
         self.register_buffer("skill_duration_s", durations)
+        self.register_buffer("skill_longest_s", longest)
         self.register_buffer("skill_episodes", episodes)
         # The dataset's facts win over a checkpoint's when fine-tuning on it (`_load_as_safetensor`).
-        self._dataset_facts = (durations.clone(), episodes.clone()) if dataset_meta is not None else None
+        self._dataset_facts = (durations.clone(), longest.clone(), episodes.clone()) if dataset_meta is not None else None
         self.register_buffer("fabricated_index", _fabricated_frames(dataset_meta), persistent=False)
         self.register_buffer("episode_length", _episode_lengths(dataset_meta), persistent=False)
         self._plans_by_task = _read_plans(config.plans) if config.plans else None
@@ -166,8 +168,8 @@ class DexSkillsPolicy(PreTrainedPolicy):
             raise ValueError(f"{model_file} does not fit this dexskills config ({detail}); "
                              "load a checkpoint with the config.json saved beside it") from None
         if policy._dataset_facts is not None:
-            policy.skill_duration_s.copy_(policy._dataset_facts[0])
-            policy.skill_episodes.copy_(policy._dataset_facts[1])
+            for buffer, fact in zip((policy.skill_duration_s, policy.skill_longest_s, policy.skill_episodes), policy._dataset_facts):
+                buffer.copy_(fact)
         return policy
 
     def generate_model_card(self, dataset_repo_id: str, model_type: str, license: str | None, tags: list[str] | None,
@@ -223,7 +225,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         loss = cfg.segmenter_loss_weight * seg_loss + cfg.skill_bank_loss_weight * bank_loss
         if len(self.episode_length) and real.any():
             done = self._goal_reached(batch)[real]
-            term = F.binary_cross_entropy_with_logits(self.termination(bank_obs, labels[real]).squeeze(-1), done)
+            term = F.binary_cross_entropy_with_logits(self._termination_logits(bank_obs, labels[real]), done)
             loss = loss + cfg.termination_loss_weight * term
             stats["termination_loss"] = term.item()
         stats["segmenter_loss"] = float(seg_loss.detach()) if isinstance(seg_loss, Tensor) else float(seg_loss)
@@ -546,12 +548,17 @@ class DexSkillsPolicy(PreTrainedPolicy):
     def _planned_skills(self) -> np.ndarray:
         return np.array([plan[pos] for plan, pos in zip(self._plan, self._plan_pos)])
 
+    def _termination_logits(self, bank_obs: Tensor, skills: Tensor | np.ndarray) -> Tensor:
+        """Termination logits [B] from the bank's observation without its phase: whether a goal is
+        met is a property of the robot and the object, not of the time spent."""
+        return self.termination(bank_obs[:, : self.termination.mlps[0].in_dim], skills).squeeze(-1)
+
     def _goal_probability(self, bank_obs: Tensor, skills: np.ndarray) -> np.ndarray:
         """Each row's termination-head probability that this frame is its skill's last (NaN where
         the head is not consulted or was not trained, see the module docstring)."""
         if self.config.termination_threshold is None:
             return np.full(len(skills), np.nan)
-        p = self.termination(bank_obs.nan_to_num(0.0, 0.0, 0.0), skills).squeeze(-1).sigmoid().cpu().numpy()
+        p = self._termination_logits(bank_obs.nan_to_num(0.0, 0.0, 0.0), skills).sigmoid().cpu().numpy()
         return np.where(self.skill_episodes.cpu().numpy()[skills] > 0, p, np.nan)
 
     def _oracle_transition(self, batch: dict) -> None:
@@ -572,20 +579,22 @@ class DexSkillsPolicy(PreTrainedPolicy):
             plan, pos = self._plan[r], self._plan_pos[r]
             if pos >= len(plan) - 1:
                 continue
-            elapsed = self._steps_in_skill[r] / cfg.fps
-            duration = float(self.skill_duration_s[plan[pos]])
+            elapsed = self._steps_in_skill[r] / cfg.fps + 1e-6  # the durations are float32 seconds of whole frames
+            duration, longest = float(self.skill_duration_s[plan[pos]]), float(self.skill_longest_s[plan[pos]])
             recognised_next = cfg.switch_confidence is not None and recognised[r] == plan[pos + 1] and confidence[r] >= cfg.switch_confidence
             goal_reached = cfg.termination_threshold is not None and goal[r] >= cfg.termination_threshold  # NaN: untrained
-            if elapsed >= cfg.max_skill_fraction * duration or (elapsed >= cfg.min_skill_fraction * duration and (recognised_next or goal_reached)):
+            if elapsed >= cfg.max_skill_fraction * longest or (elapsed >= cfg.min_skill_fraction * duration and (recognised_next or goal_reached)):
                 self._advance(r, steps=-1)
 
 
-def _skill_facts(dataset_meta, fps: int) -> tuple[Tensor, Tensor]:
-    """Median demonstrated duration (s) and number of episodes of each skill, from episodes whose
-    task is a skill name (durations default to DEFAULT_SKILL_DURATION_S; counts are -1 without metadata)."""
+def _skill_facts(dataset_meta, fps: int) -> tuple[Tensor, Tensor, Tensor]:
+    """Median and longest demonstrated duration (s) and number of episodes of each skill, from
+    episodes whose task is a skill name (durations default to DEFAULT_SKILL_DURATION_S; counts are
+    -1 without metadata)."""
     durations = torch.full((NUM_SKILLS,), DEFAULT_SKILL_DURATION_S)
+    longest = durations.clone()
     if dataset_meta is None or getattr(dataset_meta, "episodes", None) is None:
-        return durations, torch.full((NUM_SKILLS,), -1, dtype=torch.long)
+        return durations, longest, torch.full((NUM_SKILLS,), -1, dtype=torch.long)
     lengths: dict[int, list[int]] = {}
     for tasks, length in zip(dataset_meta.episodes["tasks"], dataset_meta.episodes["length"]):
         names = [t for t in tasks if t in _SKILL_BY_NAME]
@@ -593,8 +602,8 @@ def _skill_facts(dataset_meta, fps: int) -> tuple[Tensor, Tensor]:
             lengths.setdefault(_SKILL_BY_NAME[names[0]], []).append(int(length))
     episodes = torch.zeros(NUM_SKILLS, dtype=torch.long)
     for s, ls in lengths.items():
-        durations[s], episodes[s] = float(np.median(ls)) / fps, len(ls)
-    return durations, episodes
+        durations[s], longest[s], episodes[s] = float(np.median(ls)) / fps, max(ls) / fps, len(ls)
+    return durations, longest, episodes
 
 
 def _episode_lengths(dataset_meta) -> Tensor:
