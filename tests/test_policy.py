@@ -153,28 +153,26 @@ class TwoEpisodes:
     root = "two_episodes"
 
 
-def test_termination_heads_learn_where_each_demonstration_ends():
+def test_termination_heads_learn_the_time_left_to_each_demonstrations_end():
     torch.manual_seed(0)
-    policy = DexSkillsPolicy(tiny_config(dropout=0.0, termination_hidden_dims=(16,)), dataset_meta=TwoEpisodes())
+    policy = DexSkillsPolicy(tiny_config(dropout=0.0, termination_hidden_dims=(32,)), dataset_meta=TwoEpisodes())
     frames = [(0, f) for f in range(40)] + [(1, f) for f in range(10)]
     batch = train_batch(len(frames), tasks=["reach"] * 40 + ["grasp"] * 10)
     batch["episode_index"] = torch.tensor([e for e, _ in frames])
     batch["timestamp"] = torch.tensor([f / 20 for _, f in frames])
-    done = policy._goal_reached(batch)  # the last frame of each episode: its action meets the goal
-    assert done.tolist() == [0.0] * 39 + [1.0] + [0.0] * 9 + [1.0]
-    policy.config.termination_window_s = 0.25
-    assert policy._goal_reached(batch).tolist() == [0.0] * 35 + [1.0] * 5 + [0.0] * 5 + [1.0] * 5  # 5 frames
-    policy.config.termination_window_s = 0.05
+    target = policy._time_left(batch)  # to the last frame, whose action meets the goal; capped at 2 s
+    expected = [min(2.0, (39 - f) / 20) for f in range(40)] + [(9 - f) / 20 for f in range(10)]
+    torch.testing.assert_close(target, torch.tensor(expected))
     opt = torch.optim.Adam(policy.termination.parameters(), lr=1e-2)
     for _ in range(300):
         loss, stats = policy(batch)
         opt.zero_grad()
         loss.backward()
         opt.step()
-    assert stats["termination_loss"] < 0.2
-    phase = policy._phase(torch.round(batch["timestamp"] * 20), policy._labels(batch))
-    p = policy._termination_logits(policy._bank_obs(batch, phase), policy._labels(batch)).sigmoid()
-    assert p[done == 1].min() > 0.5 > p[done == 0].max()
+    assert stats["termination_loss"] < 1e-3
+    bank_obs = policy._bank_obs(batch, policy._phase(torch.round(batch["timestamp"] * 20), policy._labels(batch)))
+    left = policy._time_left_now(bank_obs, policy._labels(batch).numpy())
+    assert (left < policy.config.termination_left_s).nonzero()[0].tolist() == [39, 49]  # each episode's last frame
     del batch["episode_index"]
     with pytest.raises(ValueError, match="needs each frame's `episode_index`"):
         policy(batch)
@@ -186,10 +184,10 @@ def test_auto_transition_follows_the_termination_head(head):
     policy = DexSkillsPolicy(tiny_config(plan="reach,grasp", switch_confidence=None), dataset_meta=meta).eval()
     policy.skill_duration_s[skill("reach").index] = 1.0  # median 20 frames: an early end after 0.5 x 20 = 10
     policy.skill_longest_s[skill("reach").index] = 1.0  # longest 20 frames: left after 1.5 x 20 = 30 at the latest
-    with torch.no_grad():  # the reach head's output is its bias: "reached" at every frame, or never
+    with torch.no_grad():  # the reach head's output is its bias: no time left at every frame, or 10 s
         last = policy.termination.mlps[skill("reach").index][-1]
         last.weight.zero_()
-        last.bias.fill_(10.0 if head != "not reached" else -10.0)
+        last.bias.fill_(0.0 if head != "not reached" else 10.0)
     names = []
     for _ in range(35):
         policy.select_action(frame(1))

@@ -109,11 +109,9 @@ class DexSkillsConfig(PreTrainedConfig):
             two strokes out and back) passes the same state on the way out and back, and only the
             time tells them apart.
         skill_bank_hidden_dims: hidden widths of each skill's MLP.
-        termination_hidden_dims: hidden widths of each skill's termination head (the bank's inputs ->
-            "goal reached"; `modeling_dexskills` says how it is trained and why).
-        termination_window_s: the last seconds of each primitive demonstration that count as "goal
-            reached" (a demonstration ends when its goal is met: its last frame's action meets it;
-            0.05 s is that frame at 20 fps; a wider window ends skills that many frames early).
+        termination_hidden_dims: hidden widths of each skill's termination head (the bank's inputs
+            -> time left to the skill's goal; `modeling_dexskills` says how it is
+            trained and why).
         segmenter_loss_weight / skill_bank_loss_weight / termination_loss_weight: weights of the parts
             in `forward`'s loss.
 
@@ -144,8 +142,8 @@ class DexSkillsConfig(PreTrainedConfig):
         min_skill_fraction / max_skill_fraction: the auto rule's bounds, as fractions of a skill's
             median demonstrated duration (the earliest an early end may come) and of its longest
             demonstration (the latest it is left: a skill's starts can differ eightfold in duration).
-        termination_threshold: termination-head probability that ends a skill early (None: the heads
-            are not consulted).
+        termination_left_s: a skill ends early once its termination head predicts less than this
+            time left to its goal (0.025 s: half a frame at 20 fps; None: the heads are not consulted).
         switch_confidence: smoothed segmenter probability of the next planned skill that ends a skill
             early (None: recognition is not consulted).
         input_clip: online inputs are clipped to +-input_clip in normalised units (training std): far
@@ -187,7 +185,6 @@ class DexSkillsConfig(PreTrainedConfig):
     skill_bank_phase: bool = True
     skill_bank_hidden_dims: tuple[int, ...] = (256, 256)
     termination_hidden_dims: tuple[int, ...] = (128, 128)
-    termination_window_s: float = 0.05
     segmenter_loss_weight: float = 1.0
     skill_bank_loss_weight: float = 1.0
     termination_loss_weight: float = 1.0
@@ -204,7 +201,7 @@ class DexSkillsConfig(PreTrainedConfig):
     transition: str = "auto"
     min_skill_fraction: float = 0.5
     max_skill_fraction: float = 1.5
-    termination_threshold: float | None = 0.5
+    termination_left_s: float | None = 0.025
     switch_confidence: float | None = 0.6
     input_clip: float = 10.0
 
@@ -261,11 +258,10 @@ class DexSkillsConfig(PreTrainedConfig):
             raise ValueError("normalization_std_floor must be positive")
         if not 0 < self.min_skill_fraction <= self.max_skill_fraction:
             raise ValueError("need 0 < min_skill_fraction <= max_skill_fraction")
-        for name in ("termination_threshold", "switch_confidence"):
-            if getattr(self, name) is not None and not 0 < getattr(self, name) <= 1:
-                raise ValueError(f"{name} must be a probability in (0, 1] or None (not consulted), got {getattr(self, name)}")
-        if not self.termination_window_s > 0:
-            raise ValueError(f"termination_window_s must be positive, got {self.termination_window_s}")
+        if self.switch_confidence is not None and not 0 < self.switch_confidence <= 1:
+            raise ValueError(f"switch_confidence must be a probability in (0, 1] or None (not consulted), got {self.switch_confidence}")
+        if self.termination_left_s is not None and not self.termination_left_s > 0:
+            raise ValueError(f"termination_left_s must be positive (s) or None (not consulted), got {self.termination_left_s}")
         if self.smoothing_window_s <= 0:
             raise ValueError("smoothing_window_s must be positive")
         if self.offline_decoder not in ("paper", "semi_markov"):

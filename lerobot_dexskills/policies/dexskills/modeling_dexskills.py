@@ -17,18 +17,20 @@ Acting (`select_action`), per batch row:
   it (the paper's operator); with `transition="oracle"` the env's `observation.skills_done` does.
   With `transition="auto"` the rule learned from the demonstrations is: leave skill s once the
   time spent in it reaches `max_skill_fraction` x its longest demonstration, or earlier (but
-  after `min_skill_fraction` x its median demonstrated duration) when s's termination head says its goal is
-  reached (probability >= `termination_threshold`) or the segmenter's causally smoothed
+  after `min_skill_fraction` x its median demonstrated duration) when s's termination head predicts
+  less than `termination_left_s` left to its goal, or the segmenter's causally smoothed
   recognition of the next planned skill reaches `switch_confidence`. A plan naming a skill the
   training data had no demonstration of is refused at `reset()` (before an episode starts).
 
-Termination heads (one small MLP per skill, the bank's inputs -> "goal reached"): a primitive
-demonstration ends when its skill's goal is met, so its last `termination_window_s` (by default
-its last frame, whose action meets the goal) are the positives and its earlier frames the
-negatives (binary cross-entropy, the same frames as the bank).
-A skill's duration differs between its starts (a pre-grasp that first turns the wrist takes eight
-times one that does not), which no duration rule can follow; whether the goal is met can be seen.
-The heads do not see the phase (a head that does learns the demonstrations' timing, not the goal).
+Termination heads (one small MLP per skill, the bank's inputs -> time left to the goal): a
+primitive demonstration ends when its skill's goal is met (its last frame's action meets it), so
+each frame's target is the time from it to its episode's last frame, capped at TIME_LEFT_CAP_S
+(mean squared error, the same frames as the bank). A skill's duration differs between its starts
+(a pre-grasp that first turns the wrist takes eight times one that does not), which no duration
+rule can follow; how far the goal is can be seen. A regression, not a "last frame" classifier: it
+goes on falling past the goal when the bank overshoots it (a classifier of that one frame missed
+it). The heads see the phase too: some goals are met by holding still (a lift holds the object
+up for 1 s), where only the time tells how much is left.
 They train only where the episode lengths are known (the policy built with `dataset_meta`, as
 `lerobot-train` does) and act only for skills so trained.
 A frame with NaN/Inf values is not used: the row holds its last safe action (zeros, i.e. the
@@ -63,6 +65,7 @@ from lerobot_dexskills.skills import NUM_SKILLS, SKILLS, parse_skill_sequence
 _SKILL_BY_NAME = {s.name: s.index for s in SKILLS}
 _INT_DTYPES = (torch.uint8, torch.int8, torch.int16, torch.int32, torch.int64)
 DEFAULT_SKILL_DURATION_S = 3.0  # used for skills the training data had no demonstration of
+TIME_LEFT_CAP_S = 2.0  # termination targets beyond it are it: how long a skill has still to go matters only near its end
 
 
 @dataclass
@@ -138,7 +141,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         self.bank_in = sum(widths[k] for k in config.bank_keys) + int(config.skill_bank_phase)
         self.action_dim = config.output_features["action"].shape[0]
         self.skill_bank = SkillBank(NUM_SKILLS, self.bank_in, config.skill_bank_hidden_dims, self.action_dim)
-        self.termination = SkillBank(NUM_SKILLS, self.bank_in - int(config.skill_bank_phase), config.termination_hidden_dims, 1)
+        self.termination = SkillBank(NUM_SKILLS, self.bank_in, config.termination_hidden_dims, 1)
         # Saved in checkpoints: the "pre-trained AE" stage counter and what the demonstrations taught
         # (median duration and number of episodes per skill; -1: trained without dataset metadata).
         self.register_buffer("train_step", torch.zeros((), dtype=torch.long))
@@ -224,8 +227,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         stats["skill_bank_frames"] = float(real.float().mean())
         loss = cfg.segmenter_loss_weight * seg_loss + cfg.skill_bank_loss_weight * bank_loss
         if len(self.episode_length) and real.any():
-            done = self._goal_reached(batch)[real]
-            term = F.binary_cross_entropy_with_logits(self._termination_logits(bank_obs, labels[real]), done)
+            term = F.mse_loss(self._predicted_time_left(bank_obs, labels[real]), self._time_left(batch)[real])
             loss = loss + cfg.termination_loss_weight * term
             stats["termination_loss"] = term.item()
         stats["segmenter_loss"] = float(seg_loss.detach()) if isinstance(seg_loss, Tensor) else float(seg_loss)
@@ -309,15 +311,15 @@ class DexSkillsPolicy(PreTrainedPolicy):
         index = torch.as_tensor(batch["index"]).reshape(n).to(self.fabricated_index.device)
         return ~torch.isin(index, self.fabricated_index).to(batch["action"].device)
 
-    def _goal_reached(self, batch: dict) -> Tensor:
-        """1.0 for training frames within `termination_window_s` of their episode's end, else 0.0: [B]
+    def _time_left(self, batch: dict) -> Tensor:
+        """Seconds from each training frame to its episode's last frame, capped at TIME_LEFT_CAP_S: [B]
         (from `episode_index` and `timestamp`, which LeRobot's pipeline keeps; `frame_index` it drops)."""
         if "episode_index" not in batch:
             raise ValueError("training the termination heads needs each frame's `episode_index` (LeRobot datasets have it); none was given")
         episode = torch.as_tensor(batch["episode_index"]).reshape(-1).long().to(self.episode_length.device)
         frame = torch.round(self._timestamps(batch) * self.config.fps).long().to(self.episode_length.device)
-        left = self.episode_length[episode] - 1 - frame  # frames after this one
-        return (left < max(1, round(self.config.termination_window_s * self.config.fps))).float().to(batch["action"].device)
+        left = (self.episode_length[episode] - 1 - frame).float() / self.config.fps
+        return left.clamp(0.0, TIME_LEFT_CAP_S).to(batch["action"].device)
 
     def _bank_obs(self, batch: dict, phase: Tensor) -> Tensor:
         """The skill bank's observation at the current frame: [B, bank_in] (single frames [B, D]
@@ -542,24 +544,23 @@ class DexSkillsPolicy(PreTrainedPolicy):
         self.current_skill = [CurrentSkill(int(s), SKILLS[int(s)].name, float(c), bool(f))
                               for s, c, f in zip(skills, confidence, faulted.tolist())]
         if cfg.mode == "plan" and cfg.transition == "auto":  # decides the next frame's skill
-            self._auto_transition(recognised, confidence, self._goal_probability(bank_obs, skills))
+            self._auto_transition(recognised, confidence, self._time_left_now(bank_obs, skills))
         return action
 
     def _planned_skills(self) -> np.ndarray:
         return np.array([plan[pos] for plan, pos in zip(self._plan, self._plan_pos)])
 
-    def _termination_logits(self, bank_obs: Tensor, skills: Tensor | np.ndarray) -> Tensor:
-        """Termination logits [B] from the bank's observation without its phase: whether a goal is
-        met is a property of the robot and the object, not of the time spent."""
-        return self.termination(bank_obs[:, : self.termination.mlps[0].in_dim], skills).squeeze(-1)
+    def _predicted_time_left(self, bank_obs: Tensor, skills: Tensor | np.ndarray) -> Tensor:
+        """The termination heads' time left to the goal (s) [B], from the bank's observation."""
+        return self.termination(bank_obs, skills).squeeze(-1)
 
-    def _goal_probability(self, bank_obs: Tensor, skills: np.ndarray) -> np.ndarray:
-        """Each row's termination-head probability that this frame is its skill's last (NaN where
-        the head is not consulted or was not trained, see the module docstring)."""
-        if self.config.termination_threshold is None:
+    def _time_left_now(self, bank_obs: Tensor, skills: np.ndarray) -> np.ndarray:
+        """Each row's predicted time left to its skill's goal (NaN where the heads are not consulted
+        or the skill's head was not trained, see the module docstring)."""
+        if self.config.termination_left_s is None:
             return np.full(len(skills), np.nan)
-        p = self._termination_logits(bank_obs.nan_to_num(0.0, 0.0, 0.0), skills).sigmoid().cpu().numpy()
-        return np.where(self.skill_episodes.cpu().numpy()[skills] > 0, p, np.nan)
+        left = self._predicted_time_left(bank_obs.nan_to_num(0.0, 0.0, 0.0), skills).detach().cpu().numpy()
+        return np.where(self.skill_episodes.cpu().numpy()[skills] > 0, left, np.nan)
 
     def _oracle_transition(self, batch: dict) -> None:
         """Plan position = the env's count of completed skills (the last skill once all are done)."""
@@ -571,9 +572,9 @@ class DexSkillsPolicy(PreTrainedPolicy):
             if pos != self._plan_pos[r]:
                 self._plan_pos[r], self._steps_in_skill[r] = pos, 0
 
-    def _auto_transition(self, recognised: np.ndarray, confidence: np.ndarray, goal: np.ndarray) -> None:
+    def _auto_transition(self, recognised: np.ndarray, confidence: np.ndarray, time_left: np.ndarray) -> None:
         """The auto rule of the module docstring, after a frame's action: a row whose skill ends
-        moves on at its next frame. `goal`: each row's termination probability."""
+        moves on at its next frame. `time_left`: each row's termination-head prediction (s)."""
         cfg = self.config
         for r in range(len(self._plan)):
             plan, pos = self._plan[r], self._plan_pos[r]
@@ -582,7 +583,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
             elapsed = self._steps_in_skill[r] / cfg.fps + 1e-6  # the durations are float32 seconds of whole frames
             duration, longest = float(self.skill_duration_s[plan[pos]]), float(self.skill_longest_s[plan[pos]])
             recognised_next = cfg.switch_confidence is not None and recognised[r] == plan[pos + 1] and confidence[r] >= cfg.switch_confidence
-            goal_reached = cfg.termination_threshold is not None and goal[r] >= cfg.termination_threshold  # NaN: untrained
+            goal_reached = cfg.termination_left_s is not None and time_left[r] < cfg.termination_left_s  # NaN: untrained
             if elapsed >= cfg.max_skill_fraction * longest or (elapsed >= cfg.min_skill_fraction * duration and (recognised_next or goal_reached)):
                 self._advance(r, steps=-1)
 
