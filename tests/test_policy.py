@@ -171,8 +171,8 @@ def test_termination_heads_learn_the_time_left_to_each_demonstrations_end():
         opt.step()
     assert stats["termination_loss"] < 1e-3
     bank_obs = policy._bank_obs(batch, policy._phase(torch.round(batch["timestamp"] * 20), policy._labels(batch)))
-    left = policy._time_left_now(bank_obs, policy._labels(batch).numpy())
-    assert (left < policy.config.termination_left_s).nonzero()[0].tolist() == [39, 49]  # each episode's last frame
+    left = policy._predicted_time_left(bank_obs, policy._labels(batch))
+    assert (left < policy.config.termination_left_s).nonzero()[:, 0].tolist() == [39, 49]  # each episode's last frame
     del batch["episode_index"]
     with pytest.raises(ValueError, match="needs each frame's `episode_index`"):
         policy(batch)

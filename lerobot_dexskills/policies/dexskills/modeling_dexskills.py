@@ -340,6 +340,8 @@ class DexSkillsPolicy(PreTrainedPolicy):
 
     def _phase(self, steps: Tensor | np.ndarray, skills: Tensor | np.ndarray) -> Tensor:
         """Frames spent in a skill as a fraction of its median demonstrated duration: [B]."""
+        if self._facts is not None and isinstance(steps, np.ndarray):  # acting: numpy costs less than torch's dispatch
+            return torch.from_numpy((steps / self.config.fps / self._facts[0][skills]).astype(np.float32))
         steps = torch.as_tensor(steps, dtype=torch.float32, device=self.skill_duration_s.device).reshape(-1)
         skills = torch.as_tensor(skills, device=self.skill_duration_s.device).reshape(-1)
         return steps / self.config.fps / self.skill_duration_s[skills]
@@ -381,6 +383,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         self._plan_pos: np.ndarray = np.zeros(0, dtype=np.int64)
         self._steps_in_skill: np.ndarray = np.zeros(0, dtype=np.int64)
         self._executed: np.ndarray | None = None  # each row's skill at the last frame
+        self._facts: tuple[np.ndarray, ...] | None = None  # the skill facts as arrays, read at an episode's first frame
         self._last_action: Tensor | None = None
         self._tasks: list[str] | None = None  # each row's task string, to re-plan a row whose task changes
         self.current_skill: list[CurrentSkill] = []
@@ -509,6 +512,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
             self._plan_pos = np.zeros(n, dtype=np.int64)
             self._steps_in_skill = np.full(n, -1, dtype=np.int64)  # frames in the executed skill: 0 at this frame
             self._executed = None
+            self._facts = tuple(b.cpu().numpy() for b in (self.skill_duration_s, self.skill_longest_s, self.skill_episodes))
         else:
             frame = torch.where(finite[:, None], frame, self._history[:, -1])
             keep = -cfg.input_indices[0]
@@ -544,7 +548,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         self.current_skill = [CurrentSkill(int(s), SKILLS[int(s)].name, float(c), bool(f))
                               for s, c, f in zip(skills, confidence, faulted.tolist())]
         if cfg.mode == "plan" and cfg.transition == "auto":  # decides the next frame's skill
-            self._auto_transition(recognised, confidence, self._time_left_now(bank_obs, skills))
+            self._auto_transition(recognised, confidence, bank_obs, skills)
         return action
 
     def _planned_skills(self) -> np.ndarray:
@@ -554,13 +558,16 @@ class DexSkillsPolicy(PreTrainedPolicy):
         """The termination heads' time left to the goal (s) [B], from the bank's observation."""
         return self.termination(bank_obs, skills).squeeze(-1)
 
-    def _time_left_now(self, bank_obs: Tensor, skills: np.ndarray) -> np.ndarray:
-        """Each row's predicted time left to its skill's goal (NaN where the heads are not consulted
-        or the skill's head was not trained, see the module docstring)."""
-        if self.config.termination_left_s is None:
-            return np.full(len(skills), np.nan)
-        left = self._predicted_time_left(bank_obs.nan_to_num(0.0, 0.0, 0.0), skills).detach().cpu().numpy()
-        return np.where(self.skill_episodes.cpu().numpy()[skills] > 0, left, np.nan)
+    def _time_left_now(self, bank_obs: Tensor, skills: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """The predicted time left to each row's skill goal for `rows` (a mask; the heads run on
+        those only), NaN elsewhere, where the heads are not consulted and for skills whose head was
+        not trained (see the module docstring)."""
+        left = np.full(len(skills), np.nan)
+        rows = rows & (self._facts[2][skills] > 0)
+        if self.config.termination_left_s is not None and rows.any():
+            obs = bank_obs[torch.as_tensor(rows, device=bank_obs.device)].nan_to_num(0.0, 0.0, 0.0)
+            left[rows] = self._predicted_time_left(obs, skills[rows]).detach().cpu().numpy()
+        return left
 
     def _oracle_transition(self, batch: dict) -> None:
         """Plan position = the env's count of completed skills (the last skill once all are done)."""
@@ -572,19 +579,20 @@ class DexSkillsPolicy(PreTrainedPolicy):
             if pos != self._plan_pos[r]:
                 self._plan_pos[r], self._steps_in_skill[r] = pos, 0
 
-    def _auto_transition(self, recognised: np.ndarray, confidence: np.ndarray, time_left: np.ndarray) -> None:
-        """The auto rule of the module docstring, after a frame's action: a row whose skill ends
-        moves on at its next frame. `time_left`: each row's termination-head prediction (s)."""
+    def _auto_transition(self, recognised: np.ndarray, confidence: np.ndarray, bank_obs: Tensor, skills: np.ndarray) -> None:
+        """The auto rule of the module docstring, after a frame's action (`bank_obs`: its inputs):
+        a row whose skill ends moves on at its next frame."""
         cfg = self.config
-        for r in range(len(self._plan)):
-            plan, pos = self._plan[r], self._plan_pos[r]
-            if pos >= len(plan) - 1:
-                continue
-            elapsed = self._steps_in_skill[r] / cfg.fps + 1e-6  # the durations are float32 seconds of whole frames
-            duration, longest = float(self.skill_duration_s[plan[pos]]), float(self.skill_longest_s[plan[pos]])
-            recognised_next = cfg.switch_confidence is not None and recognised[r] == plan[pos + 1] and confidence[r] >= cfg.switch_confidence
-            goal_reached = cfg.termination_left_s is not None and time_left[r] < cfg.termination_left_s  # NaN: untrained
-            if elapsed >= cfg.max_skill_fraction * longest or (elapsed >= cfg.min_skill_fraction * duration and (recognised_next or goal_reached)):
+        pos = self._plan_pos
+        last = np.array([p >= len(plan) - 1 for plan, p in zip(self._plan, pos)])
+        elapsed = self._steps_in_skill / cfg.fps + 1e-6  # the durations are float32 seconds of whole frames
+        may_end = ~last & (elapsed >= cfg.min_skill_fraction * self._facts[0][skills])
+        must_end = ~last & (elapsed >= cfg.max_skill_fraction * self._facts[1][skills])
+        time_left = self._time_left_now(bank_obs, skills, may_end & ~must_end)
+        for r in np.flatnonzero(may_end | must_end):
+            recognised_next = cfg.switch_confidence is not None and recognised[r] == self._plan[r][pos[r] + 1] and confidence[r] >= cfg.switch_confidence
+            goal_reached = time_left[r] < cfg.termination_left_s if cfg.termination_left_s is not None else False  # NaN: not run
+            if must_end[r] or recognised_next or goal_reached:
                 self._advance(r, steps=-1)
 
 
