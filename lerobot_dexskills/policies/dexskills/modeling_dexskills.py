@@ -27,9 +27,9 @@ primitive demonstration ends when its skill's goal is met (its last frame's acti
 each frame's target is the time from it to its episode's last frame, capped at TIME_LEFT_CAP_S
 (mean squared error, the same frames as the bank). A skill's duration differs between its starts
 (a pre-grasp that first turns the wrist takes eight times one that does not), which no duration
-rule can follow; how far the goal is can be seen. A regression, not a "last frame" classifier: it
-goes on falling past the goal when the bank overshoots it (a classifier of that one frame missed
-it). The heads see the phase too: some goals are met by holding still (a lift holds the object
+rule can follow; how far the goal is can be seen. A regression, not a "last frame" classifier: in
+the bank's hands a classifier of that one frame left lifts and shakes 13-20 frames late, the
+regression within a frame of their goals (README, closed loop). The heads see the phase too: some goals are met by holding still (a lift holds the object
 up for 1 s), where only the time tells how much is left.
 They train only where the episode lengths are known (the policy built with `dataset_meta`, as
 `lerobot-train` does) and act only for skills so trained.
@@ -295,6 +295,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         return self._real(batch, self.config.input_indices)
 
     def _real(self, batch: dict, offsets: list[int]) -> Tensor:
+        """Rows whose frames at `offsets` are real (not padding) in every segmenter key."""
         pos = {d: i for i, d in enumerate(self.config.observation_delta_indices)}
         n = batch[self.config.segmenter_keys[0]].shape[0]
         real = torch.ones(n, dtype=torch.bool, device=batch[self.config.segmenter_keys[0]].device)
