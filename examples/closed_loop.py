@@ -1,6 +1,6 @@
 """One-shot imitation in simulation, end to end: record -> train -> segment -> execute.
 
-    python examples/closed_loop.py --output DIR [--quick] [--eval-seed-start S] [--episodes N]
+    python examples/closed_loop.py --output DIR [--quick] [--eval-seed-start S] [--episodes N] [--videos K]
 
 1. `dexskills record --tasks skills`: scripted demonstrations of every primitive skill the
    simulator has, on every object and from every start a long-horizon task gives it (the task's
@@ -24,7 +24,8 @@
    LeRobot's eval_info.json and a per-skill skills.json
    per run under DIR/eval/<method>.
 
-Writes DIR/results.json, DIR/table.md and DIR/success.png. Long-horizon methods are reported for
+Writes DIR/results.json, DIR/table.md and DIR/success.png; with `--videos K`, a separate rendered
+run of (c), K episodes per long-horizon task from seed S: LeRobot's videos under DIR/videos/videos. Long-horizon methods are reported for
 the long-horizon tasks the simulator has; with none, only (d) runs and the table says so.
 """
 
@@ -139,6 +140,8 @@ def main() -> None:
     parser.add_argument("--episodes", type=int, help="demonstrations per primitive task (default 20, quick 10)")
     parser.add_argument("--eval-episodes", type=int, help="evaluation episodes per task and method (default 20, quick 3)")
     parser.add_argument("--epochs", type=int, help="training passes over the primitives (default 30, quick 8)")
+    parser.add_argument("--videos", type=int, default=0, help="then a separate rendered run of (c): this many episodes "
+                        "per long-horizon task, LeRobot's videos under DIR/videos (rendering costs ~70 ms a frame)")
     parser.add_argument("--batch-size", type=int, help="evaluation envs run together (LeRobot's vectorised envs; "
                         "default: all of a task's evaluation episodes at once)")
     args = parser.parse_args()
@@ -197,6 +200,12 @@ def main() -> None:
             per_task = {t_: res["per_task"].get(t_, 0.0) for t_ in long_horizon}  # no demonstration: no plan, no success
             results["methods"][name] = {"per_task": per_task, "mean": float(np.mean(list(per_task.values())))}
             timings[name] = time.perf_counter() - t
+        if args.videos:  # numbers come from the runs above, rendering off; this run is only for watching
+            t = time.perf_counter()
+            evaluate_in_sim(ckpt, demonstrated, n_episodes=args.videos, start_seed=eval_seeds.start, output=out / "videos",
+                            batch_size=1, videos=args.videos,
+                            policy_overrides={"mode": "plan", "transition": "auto", "plans": str(plan_files["segmented"])})
+            timings["videos"] = time.perf_counter() - t
 
     t = time.perf_counter()
     bank = evaluate_in_sim(ckpt, skills, n_episodes=n_eval, start_seed=eval_seeds.start, output=out / "eval" / "skills_alone",

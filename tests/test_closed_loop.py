@@ -76,6 +76,13 @@ def test_lerobot_eval_loop_and_the_per_skill_file_agree(checkpoint, tmp_path):
     assert info["overall"]["n_episodes"] == 6
 
 
+def test_a_rendered_run_writes_lerobots_videos(checkpoint, tmp_path):
+    res = evaluate_in_sim(checkpoint, SKILLS[:1], n_episodes=1, start_seed=400, output=tmp_path, videos=1,
+                          policy_overrides={"mode": "plan", "transition": "auto"})
+    videos = sorted((tmp_path / "videos").rglob("*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 1000 and len(res["episodes"]) == 1
+
+
 def test_episode_trace_rules():
     plan = [skill("reach").index, skill("grasp").index]
     r, g = plan

@@ -121,11 +121,12 @@ def _episode_trace(task: str, seed: int, plan: list[int], skills: np.ndarray, do
 
 
 def evaluate_in_sim(policy_path: str | Path, tasks: list[str], *, n_episodes: int, start_seed: int, output: str | Path,
-                    batch_size: int = 1, policy_overrides: dict | None = None) -> dict:
+                    batch_size: int = 1, policy_overrides: dict | None = None, videos: int = 0) -> dict:
     """Evaluate the policy at `policy_path` on `tasks` (`dexskills_sim` names), n_episodes per task
     on seeds start_seed.., in one `eval_policy_all` call: writes OUTPUT/eval_info.json (LeRobot's,
     unchanged) and OUTPUT/skills.json, and returns {"per_task": {task: success rate}, "mean": rate,
-    "episodes": [EpisodeTrace as dict]}. `policy_overrides` are config fields (`{"transition": "oracle"}`)."""
+    "episodes": [EpisodeTrace as dict]}. `policy_overrides` are config fields (`{"transition": "oracle"}`).
+    `videos`: episodes per task LeRobot renders into OUTPUT/videos (0: rendering off, ~70 ms a frame)."""
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.envs.factory import make_env, make_env_pre_post_processors
     from lerobot.envs.utils import close_envs
@@ -150,7 +151,8 @@ def evaluate_in_sim(policy_path: str | Path, tasks: list[str], *, n_episodes: in
     try:
         with torch.no_grad(), quiet_robot():  # tasks run one after the other, in order (max_parallel_tasks=1)
             info = eval_policy_all(envs, policy, env_pre, env_post, preprocessor, postprocessor, n_episodes,
-                                   max_episodes_rendered=0, start_seed=start_seed)
+                                   max_episodes_rendered=videos, videos_dir=output / "videos" if videos else None,
+                                   start_seed=start_seed)
     finally:
         tracer.detach()
         close_envs(envs)
