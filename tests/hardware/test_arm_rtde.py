@@ -70,10 +70,11 @@ def test_servo_stream_follows_the_target_with_a_step_cap(controller):
     assert steps <= 1.0 / 500 + 1e-12  # max_joint_speed / servo rate
     name, args = next(c for c in control.calls if c[0] == "servoJ")
     assert args[3] == pytest.approx(1 / 500) and args[4:] == (0.1, 300.0)
-    assert ("setWatchdog", (10.0,)) in control.calls and control.watchdog_kicks >= len(control.servo_targets)
+    assert ("setWatchdog", (10.0,)) in control.calls
     assert arm.read()[2] > t0  # the controller's timestamp advances
     arm.disconnect()
     assert control.names()[-3:] == ["servoStop", "stopScript", "disconnect"]
+    assert control.watchdog_kicks == len(control.servo_targets)  # every servoJ kicked (counted once the stream stopped)
 
 
 def test_protective_stop_mid_stream_stops_and_raises_until_recovered(controller):
