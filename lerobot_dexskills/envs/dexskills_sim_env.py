@@ -115,10 +115,15 @@ class DexSkillsSimEnv(gym.Env):
         """Whether a fingertip contact flag is on and some fingertip touches object `name`."""
         return bool(self.fingertips_on(name) and self.contacts().any())
 
-    def place_object(self, name: str, xy: tuple[float, float], yaw: float) -> None:
-        """Put object `name` at rest on the table at `xy`, rotated by `yaw` about z."""
+    def place_object(self, name: str, xy: tuple[float, float], yaw: float, lying: bool = False) -> None:
+        """Put object `name` at rest on the table at `xy`, rotated by `yaw` about z; `lying`: on
+        its side, its z axis (the bottle's mouth) along +y turned by `yaw`."""
         spec = next(o for o in OBJECTS if o.name == name)
-        self._set_free(name, np.array([*xy, spec.size[2] / 2 + 1e-4]), yaw)
+        if lying:
+            quat = (Rotation.from_rotvec([0.0, 0.0, yaw]) * Rotation.from_rotvec([-np.pi / 2, 0.0, 0.0])).as_quat()
+            self._set_free(name, np.array([*xy, spec.size[1] / 2 + 1e-4]), quat=np.roll(quat, 1))  # (w, x, y, z)
+        else:
+            self._set_free(name, np.array([*xy, spec.size[2] / 2 + 1e-4]), yaw)
         if name == BOTTLE.name:
             self._refill_bottle()
 

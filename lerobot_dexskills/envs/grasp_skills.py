@@ -29,15 +29,19 @@ SHAKE_SPEED = 0.6  # a shake's step cap, of the free-space one: ~10 steps a stro
 PLACE_GAP = 0.002  # the expert lowers the object's bottom to this height above the table (m)
 
 
-def grasp_controller(obj: str, rng: np.random.Generator | None, stop_at: str | None = None) -> scripted.GraspController:
-    """The grasp expert for `obj`: palm down from above, the upright bottle from the side."""
-    cls = scripted.SideGraspController if obj == BOTTLE.name else scripted.GraspController
+def grasp_controller(obj: str, rng: np.random.Generator | None, stop_at: str | None = None,
+                     lying: bool = False) -> scripted.GraspController:  # fmt: skip
+    """The grasp expert for `obj`: palm down from above, the upright bottle from the side (the
+    bottle `lying` on its side: from above)."""
+    if obj != BOTTLE.name:
+        return scripted.GraspController(rng=rng, stop_at=stop_at)
+    cls = scripted.LyingBottleGraspController if lying else scripted.SideGraspController
     return cls(rng=rng, stop_at=stop_at)
 
 
-def grasp_pose(env: DexSkillsSimEnv, obj: str) -> np.ndarray:
+def grasp_pose(env: DexSkillsSimEnv, obj: str, lying: bool = False) -> np.ndarray:
     """The flange position of the grasp of `obj` where it is now."""
-    c = grasp_controller(obj, None)
+    c = grasp_controller(obj, None, lying=lying)
     return scripted.grasp_flange_pos(env.object_pos(obj), c.rot, c.point)
 
 
@@ -159,11 +163,11 @@ class Reach(SimSkill):
     name, object_name, steps = "reach", SPONGE.name, 8
 
     def met(self, env: DexSkillsSimEnv) -> bool:
-        goal = grasp_pose(env, self.obj) + grasp_controller(self.obj, None).approach
+        goal = grasp_pose(env, self.obj, self.lying) + grasp_controller(self.obj, None, lying=self.lying).approach
         return bool(np.linalg.norm(env.flange_pos() - goal) < 0.03 and self.free(env))
 
     def expert(self, rng=None) -> scripted.ScriptedController:
-        return grasp_controller(self.obj, rng, stop_at="approach")
+        return grasp_controller(self.obj, rng, stop_at="approach", lying=self.lying)
 
 
 @register
@@ -173,10 +177,10 @@ class PreGrasp(SimSkill):
     name, object_name, after, steps = "pre_grasp", PACKAGE.name, "reach", 6
 
     def met(self, env: DexSkillsSimEnv) -> bool:
-        return bool(np.linalg.norm(env.flange_pos() - grasp_pose(env, self.obj)) < POSE_TOL and self.free(env))
+        return bool(np.linalg.norm(env.flange_pos() - grasp_pose(env, self.obj, self.lying)) < POSE_TOL and self.free(env))
 
     def expert(self, rng=None) -> scripted.ScriptedController:
-        return grasp_controller(self.obj, rng, stop_at="close")
+        return grasp_controller(self.obj, rng, stop_at="close", lying=self.lying)
 
 
 @register
@@ -189,7 +193,7 @@ class Grasp(SimSkill):
         return bool(self.held(env) and self.raised(env) > 0.01)
 
     def expert(self, rng=None) -> scripted.ScriptedController:
-        return grasp_controller(self.obj, rng)
+        return grasp_controller(self.obj, rng, lying=self.lying)
 
 
 @register

@@ -1,11 +1,14 @@
 """The orientation skills: twist (roll the held object with the wrist), vertical_place (set
-it down standing on its end), pre_rotate and rotate (turn it in place on the table).
+it down standing on its end), flip (stand the lying bottle up), pre_rotate and rotate (turn
+it in place on the table).
 
 Twist rolls the wrist about the flange's own axis (the UR5's last joint), along which
 fingers and thumb oppose: the bottle in its side grasp tips its mouth towards +x (away
 from the robot), an object held palm down rolls so that its long side stands up. Vertical Place turns the object's long axis
 upright (the bottle's mouth up), as measured on the object, then lowers it onto the table.
-Rotate grasps the object where it stands and turns the hand about the vertical through it.
+Flip grasps the lying bottle from above, stands it up as Vertical Place does, lets go and
+backs away. Rotate grasps the object where it stands and turns the hand about the vertical
+through it.
 """
 
 from __future__ import annotations
@@ -16,7 +19,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from lerobot_dexskills.envs import scripted
-from lerobot_dexskills.envs.grasp_skills import PreGrasp
+from lerobot_dexskills.envs.grasp_skills import OPEN_STEPS, PreGrasp, grasp_controller, open_fingers
 from lerobot_dexskills.envs.sim_skill import AT_REST, SimSkill, register
 from lerobot_dexskills.sim.scene import BOTTLE, OBJECTS, PACKAGE, TABLE_TOP
 
@@ -30,6 +33,8 @@ TWIST_CLEARANCE = 0.08  # a twist lifts an object resting on the table this far 
 UPRIGHT_TOL = np.deg2rad(10.0)  # vertical_place: the long axis this close to vertical
 PLACE_GAP = 0.002  # the expert lowers the object's bottom to this height above the table (m)
 ROTATE_GOAL, ROTATE_ANGLE = np.deg2rad(45.0), np.deg2rad(55.0)  # the yaw a rotate needs, and the expert's turn
+FLIP_BACK_OFF = 0.06  # after a flip the open hand backs away from the bottle this far, level (m)
+FLIP_CLEAR = 0.19  # ... so that the flange ends this far from its axis (m; 0.15-0.16 when the hand opens)
 
 
 def twist_axis(obj: str, flange_rot: np.ndarray | None) -> np.ndarray:
@@ -143,6 +148,70 @@ class VerticalPlace(SimSkill):
 
     def expert(self, rng=None) -> scripted.ScriptedController:
         return VerticalPlaceController(rng=rng, obj=self.obj)
+
+
+class FlipController(scripted.ScriptedController):
+    """`flip`: grasp the lying bottle from above and lift it (`grasp_controller`, lying), stand
+    it up (`VerticalPlaceController`: mouth up, lowered onto the table), open the hand and
+    back it `FLIP_BACK_OFF` out of the palm, level, so a turning wrist clears the bottle."""
+
+    first_phase = "grasp"
+
+    def __init__(self, rng: np.random.Generator | None = None, obj: str = BOTTLE.name):
+        self.grasp = grasp_controller(obj, rng, lying=True)
+        self.stand = VerticalPlaceController(rng=rng, obj=obj)
+        super().__init__(rng=rng)
+
+    def reset(self) -> None:
+        super().reset()
+        self.opened, self.away = 0, None
+
+    def act(self, state: np.ndarray, object_pose: np.ndarray) -> np.ndarray:
+        if self.phase == "grasp":
+            action = self.grasp.act(state, object_pose)
+            if self.grasp.phase == "hold":
+                self.phase = "stand"
+            return action
+        if self.phase == "stand":
+            self.stand.flange_rot = self.flange_rot
+            action = self.stand.act(state, object_pose)
+            bottom = object_pose[2] - self.stand.half_length - TABLE_TOP
+            if self.stand.phase == "lower" and bottom <= PLACE_GAP + 0.001:
+                self.phase = "open"
+            return action
+        return super().act(state, object_pose)
+
+    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
+        if self.phase == "open":
+            open_fingers(action)
+            self.opened += 1
+            if self.opened >= OPEN_STEPS:
+                # Straight out of the palm (the fingers slide along the faces they held); outside
+                # a chain, whose flange orientation is unknown, away from the bottle's axis.
+                out = -self.flange_rot[:, 0] if self.flange_rot is not None else ee_pos - pose[:3]
+                out[2] = 0.0
+                self.phase, self.away = "back", ee_pos + FLIP_BACK_OFF * out / max(np.linalg.norm(out), 1e-9)
+        elif self.phase == "back":
+            self._move(action, ee_pos, self.away, 0.01, then="hold")
+
+
+@register
+class Flip(SimSkill):
+    """The bottle, lying on its side when the skill begins, standing on its bottom (mouth up,
+    as `vertical_place` judges it), at rest, and the hand clear of it: no fingertip on it, the
+    flange `FLIP_CLEAR` from its axis (a wrist turning closer would knock it over)."""
+
+    name, object_name, after, hand, steps = "flip", BOTTLE.name, "reach", "top", 120
+    objects, stands_up = (BOTTLE.name,), True  # the sponge's flip (tasks A, Q: turned face down) does not exist yet
+
+    def met(self, env: DexSkillsSimEnv) -> bool:
+        upright = np.linalg.norm(upright_error(self.obj, env.object_rot(self.obj))) < UPRIGHT_TOL
+        bottom = env.object_pos(self.obj)[2] - long_axis(self.obj)[1] - TABLE_TOP
+        clear = np.linalg.norm((env.flange_pos() - env.object_pos(self.obj))[:2]) >= FLIP_CLEAR
+        return bool(upright and bottom < 0.005 and self.speed(env) < AT_REST and clear and self.free(env))
+
+    def expert(self, rng=None) -> scripted.ScriptedController:
+        return FlipController(rng=rng, obj=self.obj)
 
 
 class RotateController(scripted.GraspController):

@@ -32,6 +32,8 @@ def hand_pose(hand: str, object_name: str) -> tuple[np.ndarray, np.ndarray]:
     """(flange orientation, hand joints) of a hand pose on `object_name`."""
     if hand == "fingers_down":
         return scripted.FINGERS_DOWN, scripted.WIPE_HAND
+    if hand == "top":
+        return scripted.PALM_DOWN, scripted.PRESHAPE
     return (scripted.SIDE_GRASP if object_name == BOTTLE.name else scripted.PALM_DOWN), scripted.PRESHAPE
 
 

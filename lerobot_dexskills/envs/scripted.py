@@ -178,6 +178,14 @@ class SideGraspController(GraspController):
     rot, point, approach = SIDE_GRASP, BOTTLE_GRASP_POINT, SIDE_APPROACH
 
 
+class LyingBottleGraspController(GraspController):
+    """The bottle lying on its side (before a flip stands it up): palm down from above across
+    its width, as the others are grasped, its centre as far out as in the side grasp (lying,
+    it is 7 cm tall, so the finger links clear its top)."""
+
+    point = BOTTLE_GRASP_POINT
+
+
 class WipeController(ScriptedController):
     """`wipe_forth` / `wipe_back`: from the fingertips above the sponge, press down until most
     fingertips touch and `WIPE_PRESS_STEPS` more (the robot's push-force limit stops the

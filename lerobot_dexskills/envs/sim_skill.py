@@ -21,15 +21,17 @@ from scipy.spatial.transform import Rotation
 
 from lerobot_dexskills.envs.reorient import ReorientController, hand_pose
 from lerobot_dexskills.envs.scripted import ScriptedController
-from lerobot_dexskills.sim.scene import OBJECTS, TABLE_TOP
+from lerobot_dexskills.sim.scene import BOTTLE, OBJECTS, TABLE_TOP
 
 if TYPE_CHECKING:
     from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
 
 # How the hand is held: grasping (palm down from above; beside the upright bottle, palm
-# facing +x) or fingers down (touching and wiping from above). A task's start pose follows
-# its first skill; a chain turns the wrist between skills that differ (`envs.reorient`).
-HandPose = Literal["palm_down", "fingers_down"]
+# facing +x), palm down from above whatever the object ("top": the bottle lying on its side,
+# before a flip stands it up) or fingers down (touching and wiping from above). A task's
+# start pose follows its first skill; a chain turns the wrist between skills that differ
+# (`envs.reorient`).
+HandPose = Literal["palm_down", "top", "fingers_down"]
 AT_REST = 0.01  # object speed below which it is at rest (m/s)
 GRASP_CONTACTS = 3  # fingertips on an object for it to count as held
 POSE_TOL = 0.02  # position tolerance of the pose skills (m)
@@ -41,12 +43,18 @@ class SimSkill(abc.ABC):
     name: ClassVar[str]
     object_name: ClassVar[str]  # the object of the primitive task named after the skill
     after: ClassVar[str | None] = None  # the skill that naturally precedes it (its primitive task's start)
-    hand: ClassVar[HandPose] = "palm_down"
+    hand: HandPose = "palm_down"  # how it holds the hand (an instance on the lying bottle: "top")
     objects: ClassVar[tuple[str, ...]] = tuple(o.name for o in OBJECTS)  # the objects it exists for
     steps: ClassVar[int]  # its expert's longest run to the goal in any task (bench_sim_skills, 50 seeds)
+    stands_up: ClassVar[bool] = False  # it stands the bottle up: a chain with it starts with the bottle lying (flip)
 
-    def __init__(self, object_name: str):
+    def __init__(self, object_name: str, lying: bool = False):
+        """`lying`: the bottle lies on its side while this skill runs (a flip comes later in
+        its chain, or this is the flip): grasps then come from above (`hand` "top")."""
         self.obj = object_name
+        self.lying = lying and object_name == BOTTLE.name
+        if self.lying and self.hand == "palm_down":
+            self.hand = "top"
         self.half_height = next(o for o in OBJECTS if o.name == object_name).size[2] / 2
 
     def begin(self, env: DexSkillsSimEnv) -> None:

@@ -71,7 +71,11 @@ class Task:
         self.primitive = len(skills) == 1 and not name.startswith("task_")
         # The skills run at reset: `prep`, or those naturally before the first skill.
         self.prep = list(prep) if prep is not None else preceding(skills[0])
-        hands = [SIM_SKILLS[s].hand for s in [*self.prep, *skills]]
+        chain = [*self.prep, *skills]
+        # A chain that stands the bottle up (flip) starts with it lying, until that skill is done.
+        up = next((i for i, s in enumerate(chain) if SIM_SKILLS[s].stands_up), -1)
+        self.lying = [i <= up for i in range(len(chain))]
+        hands = [SIM_SKILLS[s](object_name, lying).hand for s, lying in zip(chain, self.lying, strict=True)]
         episode_hands = hands[max(len(self.prep) - 1, 0):]  # from the hand the prep leaves
         self.episode_length = math.ceil(1.5 * _expert_steps(skills, episode_hands))
         self.prep_budget = 2 * _expert_steps(self.prep, hands[: len(self.prep)])  # steps the prep may take at reset
@@ -83,7 +87,12 @@ class Task:
         for name, (x, y) in _PARKED.items():
             if name != self.object_name:
                 env.place_object(name, (x, y), yaw=0.0)
-        if self.object_name == BOTTLE.name:  # standing: the side grasp
+        if self.object_name == BOTTLE.name and self.lying[0]:
+            # On its side, mouth towards -y: standing it up rolls the wrist so that a quarter
+            # turn about the vertical reaches the side grasp; it then stands clear of the bowl.
+            env.place_object(self.object_name, (0.45 + rng.uniform(-0.03, 0.03), 0.06 + rng.uniform(-0.04, 0.04)),
+                             yaw=np.pi + rng.uniform(-0.05, 0.05), lying=True)  # fmt: skip
+        elif self.object_name == BOTTLE.name:  # standing: the side grasp
             env.place_object(self.object_name, (0.42 + rng.uniform(-0.03, 0.03), rng.uniform(-0.04, 0.04)),
                              yaw=rng.uniform(-0.1, 0.1))  # fmt: skip
         else:  # long side facing the robot: the palm-down hand closes across the narrow side
@@ -95,14 +104,14 @@ class Task:
         self._flange_rot = reorient.hand_pose(self.hand, self.object_name)[0]
         self.prepared = True  # whether every preceding skill met its goal (else the start is off)
         if self.prep:  # the preceding skills' chain, judged as an episode's is
-            self._begin_chain(env, self.prep)
+            self._begin_chain(env, self.prep, self.lying[: len(self.prep)])
             expert = ChainExpert(self.chain, lambda: self.skills_done, self._flange_rot, prep_rng)
             self.prepared = env.run_expert(expert, lambda: self.is_success(env), self.prep_budget) < self.prep_budget
             self._flange_rot = expert.flange_rot  # where the chain left the wrist
-        self._begin_chain(env, self.skills)
+        self._begin_chain(env, self.skills, self.lying[len(self.prep) :])
 
-    def _begin_chain(self, env: DexSkillsSimEnv, names: list[str]) -> None:
-        self.chain: list[SimSkill] = [SIM_SKILLS[s](self.object_name) for s in names]
+    def _begin_chain(self, env: DexSkillsSimEnv, names: list[str], lying: list[bool]) -> None:
+        self.chain: list[SimSkill] = [SIM_SKILLS[s](self.object_name, y) for s, y in zip(names, lying, strict=True)]
         self.skills_done = 0
         self.chain[0].begin(env)
 
@@ -111,7 +120,7 @@ class Task:
         if self.hand == "fingers_down":
             # The arm branch of the palm-down setup pose, which chains turn the wrist back to.
             env.move_hand(START_FLANGE, scripted.FINGERS_DOWN, scripted.WIPE_HAND, turned_from=scripted.PALM_DOWN)
-        elif self.object_name == BOTTLE.name:
+        elif self.object_name == BOTTLE.name and self.hand == "palm_down":
             approach = grasp_pose(env, BOTTLE.name) + scripted.SIDE_APPROACH
             env.move_hand(approach + SIDE_START, scripted.SIDE_GRASP, scripted.PRESHAPE)
         else:
