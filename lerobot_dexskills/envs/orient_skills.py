@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation
 from lerobot_dexskills.envs import scripted
 from lerobot_dexskills.envs.grasp_skills import OPEN_STEPS, PreGrasp, grasp_controller, open_fingers
 from lerobot_dexskills.envs.sim_skill import AT_REST, SimSkill, register
-from lerobot_dexskills.sim.scene import BOTTLE, OBJECTS, PACKAGE, TABLE_TOP
+from lerobot_dexskills.sim.scene import BOTTLE, OBJECTS, PACKAGE, SPONGE, TABLE_TOP
 
 if TYPE_CHECKING:
     from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
@@ -35,6 +35,11 @@ PLACE_GAP = 0.002  # the expert lowers the object's bottom to this height above 
 ROTATE_GOAL, ROTATE_ANGLE = np.deg2rad(45.0), np.deg2rad(55.0)  # the yaw a rotate needs, and the expert's turn
 FLIP_BACK_OFF = 0.06  # after a flip the open hand backs away from the bottle this far, level (m)
 FLIP_CLEAR = 0.19  # ... so that the flange ends this far from its axis (m; 0.15-0.16 when the hand opens)
+# Toppling the sponge stood on its end: the flange rises this far over its top, comes down past
+# it with the back of the hand this far from its face (the hand's half thickness included), to
+# this far below its top, and pushes this far (m).
+TOPPLE_CLEAR, TOPPLE_STANDOFF, TOPPLE_DEPTH, TOPPLE_PUSH = 0.09, 0.04, 0.03, 0.08
+TOPPLE_SHIFT = 0.06  # ... with the hand this far out along the fingers: the palm's back pushes its middle, not an edge
 
 
 def twist_axis(obj: str, flange_rot: np.ndarray | None) -> np.ndarray:
@@ -55,11 +60,14 @@ def long_axis(obj: str) -> tuple[int, float]:
     return int(np.argmax(size)), max(size) / 2
 
 
-def upright_error(obj: str, rot: np.ndarray) -> np.ndarray:
+def upright_error(obj: str, rot: np.ndarray, end: float | None = None) -> np.ndarray:
     """Rotation vector (world) that turns the long axis of `obj`, at orientation `rot`, to
-    vertical (the bottle's mouth up; the others either end up, whichever is nearer)."""
+    vertical with its `end` (+1 or -1 along it) up; by default the bottle's mouth, for the
+    others whichever end is nearer."""
     axis = rot[:, long_axis(obj)[0]]
-    if obj != BOTTLE.name and axis[2] < 0:
+    if end is not None:
+        axis = end * axis
+    elif obj != BOTTLE.name and axis[2] < 0:
         axis = -axis
     cross = np.cross(axis, [0.0, 0.0, 1.0])
     angle = np.arctan2(np.linalg.norm(cross), axis[2])
@@ -106,10 +114,11 @@ class VerticalPlaceController(scripted.ScriptedController):
 
     def __init__(self, rng: np.random.Generator | None = None, obj: str = BOTTLE.name):
         self.obj, self.half_length = obj, long_axis(obj)[1]
+        self.end: float | None = None  # the end that goes up (`upright_error`)
         super().__init__(rng=rng)
 
     def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
-        error = upright_error(self.obj, Rotation.from_quat(pose[3:7]).as_matrix())
+        error = upright_error(self.obj, Rotation.from_quat(pose[3:7]).as_matrix(), self.end)
         angle = float(np.linalg.norm(error))
         if self.phase == "upright":
             action[3:6] = error * min(1.0, TWIST_STEP / max(angle, 1e-9))
@@ -151,26 +160,32 @@ class VerticalPlace(SimSkill):
 
 
 class FlipController(scripted.ScriptedController):
-    """`flip`: grasp the lying bottle from above and lift it (`grasp_controller`, lying), stand
-    it up (`VerticalPlaceController`: mouth up, lowered onto the table), open the hand and
-    back it `FLIP_BACK_OFF` out of the palm, level, so a turning wrist clears the bottle."""
+    """`flip`: grasp the object from above and lift it (`grasp_controller`; the bottle lying),
+    stand it on its end (`VerticalPlaceController`: the bottle's mouth up), open the hand and
+    back it `FLIP_BACK_OFF` out of the palm, level. That stands the bottle up. The palm faced
+    the sponge's top, so it falls face down only towards the hand: the hand rises over it,
+    comes down behind it and pushes its upper end back over (`TOPPLE_*`)."""
 
     first_phase = "grasp"
 
     def __init__(self, rng: np.random.Generator | None = None, obj: str = BOTTLE.name):
+        self.obj, self.size = obj, next(o for o in OBJECTS if o.name == obj).size
         self.grasp = grasp_controller(obj, rng, lying=True)
         self.stand = VerticalPlaceController(rng=rng, obj=obj)
         super().__init__(rng=rng)
 
     def reset(self) -> None:
         super().reset()
-        self.opened, self.away = 0, None
+        self.opened, self.goal = 0, None
 
     def act(self, state: np.ndarray, object_pose: np.ndarray) -> np.ndarray:
         if self.phase == "grasp":
             action = self.grasp.act(state, object_pose)
             if self.grasp.phase == "hold":
                 self.phase = "stand"
+                if self.obj != BOTTLE.name:  # the end towards -y up: it falls face down towards +y, away from the bowl
+                    axis = Rotation.from_quat(object_pose[3:7]).as_matrix()[:, long_axis(self.obj)[0]]
+                    self.stand.end = -1.0 if axis[1] > 0 else 1.0
             return action
         if self.phase == "stand":
             self.stand.flange_rot = self.flange_rot
@@ -181,33 +196,64 @@ class FlipController(scripted.ScriptedController):
             return action
         return super().act(state, object_pose)
 
+    def _out(self, ee_pos: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """The level unit vector out of the palm (away from the object it faced); outside a
+        chain, whose flange orientation is unknown, away from the object's axis."""
+        out = -self.flange_rot[:, 0] if self.flange_rot is not None else ee_pos - pose[:3]
+        out = np.array([out[0], out[1], 0.0])
+        return out / max(np.linalg.norm(out), 1e-9)
+
+    def _goal(self, phase: str, ee_pos: np.ndarray, pose: np.ndarray) -> np.ndarray:
+        """Where the flange goes in `phase`, fixed as the phase begins."""
+        out, top = self._out(ee_pos, pose), pose[2] + self.stand.half_length
+        if phase == "back":  # straight out of the palm: the fingers slide along the faces they held
+            return ee_pos + FLIP_BACK_OFF * out
+        if phase == "over":
+            return np.array([ee_pos[0], ee_pos[1], top + TOPPLE_CLEAR])
+        if phase == "across":  # past the object, the back of the hand towards it, centred on it
+            half = np.abs(Rotation.from_quat(pose[3:7]).as_matrix().T @ out) @ (np.array(self.size) / 2)
+            along = self.flange_rot[:, 2] if self.flange_rot is not None else np.zeros(3)
+            return ee_pos - ((ee_pos - pose[:3]) @ out + half + TOPPLE_STANDOFF) * out + TOPPLE_SHIFT * along
+        if phase == "down":
+            return np.array([ee_pos[0], ee_pos[1], top - TOPPLE_DEPTH])
+        return ee_pos + TOPPLE_PUSH * out  # push its upper end back towards where the hand was
+
     def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
         if self.phase == "open":
             open_fingers(action)
             self.opened += 1
             if self.opened >= OPEN_STEPS:
-                # Straight out of the palm (the fingers slide along the faces they held); outside
-                # a chain, whose flange orientation is unknown, away from the bottle's axis.
-                out = -self.flange_rot[:, 0] if self.flange_rot is not None else ee_pos - pose[:3]
-                out[2] = 0.0
-                self.phase, self.away = "back", ee_pos + FLIP_BACK_OFF * out / max(np.linalg.norm(out), 1e-9)
-        elif self.phase == "back":
-            self._move(action, ee_pos, self.away, 0.01, then="hold")
+                self.phase, self.goal = "back", self._goal("back", ee_pos, pose)
+        elif self.phase in _TOPPLE_ROUTE:
+            then = "hold" if self.phase == "back" and self.obj == BOTTLE.name else _TOPPLE_ROUTE[self.phase]
+            self._move(action, ee_pos, self.goal, 0.01, then=then)
+            if self.phase == then and then != "hold":
+                self.goal = self._goal(then, ee_pos, pose)
+
+
+_TOPPLE_ROUTE = {"back": "over", "over": "across", "across": "down", "down": "push", "push": "hold"}
 
 
 @register
 class Flip(SimSkill):
     """The bottle, lying on its side when the skill begins, standing on its bottom (mouth up,
     as `vertical_place` judges it), at rest, and the hand clear of it: no fingertip on it, the
-    flange `FLIP_CLEAR` from its axis (a wrist turning closer would knock it over)."""
+    flange `FLIP_CLEAR` from its axis (a wrist turning closer would knock it over). The
+    sponge turned face down: the axis that pointed up when the skill began points down
+    (within 10 deg), flat on the table, at rest, no fingertip on it."""
 
-    name, object_name, after, hand, steps = "flip", BOTTLE.name, "reach", "top", 120
-    objects, stands_up = (BOTTLE.name,), True  # the sponge's flip (tasks A, Q: turned face down) does not exist yet
+    name, object_name, after, steps = "flip", BOTTLE.name, "reach", 120
+    objects, stands_up, turns_wrist = (BOTTLE.name, SPONGE.name), True, True
 
     def met(self, env: DexSkillsSimEnv) -> bool:
-        upright = np.linalg.norm(upright_error(self.obj, env.object_rot(self.obj))) < UPRIGHT_TOL
-        bottom = env.object_pos(self.obj)[2] - long_axis(self.obj)[1] - TABLE_TOP
-        clear = np.linalg.norm((env.flange_pos() - env.object_pos(self.obj))[:2]) >= FLIP_CLEAR
+        rot, pos = env.object_rot(self.obj), env.object_pos(self.obj)
+        if self.obj != BOTTLE.name:
+            up_then = self.ref_rot.T @ np.array([0.0, 0.0, 1.0])  # in the object's frame
+            face_down = (rot @ up_then)[2] < -np.cos(UPRIGHT_TOL)
+            return bool(face_down and self.gap(env) < 0.005 and self.speed(env) < AT_REST and self.free(env))
+        upright = np.linalg.norm(upright_error(self.obj, rot)) < UPRIGHT_TOL
+        bottom = pos[2] - long_axis(self.obj)[1] - TABLE_TOP
+        clear = np.linalg.norm((env.flange_pos() - pos)[:2]) >= FLIP_CLEAR
         return bool(upright and bottom < 0.005 and self.speed(env) < AT_REST and clear and self.free(env))
 
     def expert(self, rng=None) -> scripted.ScriptedController:

@@ -47,6 +47,7 @@ class SimSkill(abc.ABC):
     objects: ClassVar[tuple[str, ...]] = tuple(o.name for o in OBJECTS)  # the objects it exists for
     steps: ClassVar[int]  # its expert's longest run to the goal in any task (bench_sim_skills, 50 seeds)
     stands_up: ClassVar[bool] = False  # it stands the bottle up: a chain with it starts with the bottle lying (flip)
+    turns_wrist: ClassVar[bool] = False  # it leaves the wrist turned from `hand`: the next skill turns it first (flip)
 
     def __init__(self, object_name: str, lying: bool = False):
         """`lying`: the bottle lies on its side while this skill runs (a flip comes later in
@@ -56,6 +57,11 @@ class SimSkill(abc.ABC):
         if self.lying and self.hand == "palm_down":
             self.hand = "top"
         self.half_height = next(o for o in OBJECTS if o.name == object_name).size[2] / 2
+
+    @property
+    def hand_after(self) -> str:
+        """The hand it leaves: its own, unless it turns the wrist (then never another skill's)."""
+        return f"{self.hand}, turned" if self.turns_wrist else self.hand
 
     def begin(self, env: DexSkillsSimEnv) -> None:
         """Snapshot the state the goal is judged against: the skill starts now."""
@@ -80,8 +86,9 @@ class SimSkill(abc.ABC):
         return float(env.object_pos(self.obj)[2] - self.half_height - TABLE_TOP)
 
     def tilt(self, env: DexSkillsSimEnv) -> float:
-        """Angle between the object's up axis and the vertical (rad)."""
-        return float(np.arccos(np.clip(env.object_rot(self.obj)[2, 2], -1.0, 1.0)))
+        """Angle between the object's z axis and the vertical, either way up (rad): a flipped
+        sponge lies flat face down."""
+        return float(np.arccos(np.clip(abs(env.object_rot(self.obj)[2, 2]), 0.0, 1.0)))
 
     def held(self, env: DexSkillsSimEnv, contacts: int = GRASP_CONTACTS) -> bool:
         """At least `contacts` fingertips on the object, as the sim and the robot's flags see it."""
@@ -119,7 +126,7 @@ class ChainExpert(ScriptedController):
     first_phase = "chain"
 
     def __init__(self, skills: list[SimSkill], progress: Callable[[], int], flange_rot: np.ndarray,
-                 rng: np.random.Generator | None = None, start_hand: HandPose | None = None):  # fmt: skip
+                 rng: np.random.Generator | None = None, start_hand: str | None = None):  # fmt: skip
         self.skills, self.progress, self.rng = skills, progress, rng
         self.start_hand = start_hand or skills[0].hand  # how the hand is held when the chain starts
         super().__init__()
@@ -137,7 +144,7 @@ class ChainExpert(ScriptedController):
         k = min(self.progress(), len(self.skills) - 1)
         if k != self.k:
             self.k, self.current = k, self.skills[k].expert(self.rng)
-            before, now = self.skills[k - 1].hand if k else self.start_hand, self.skills[k].hand
+            before, now = self.skills[k - 1].hand_after if k else self.start_hand, self.skills[k].hand
             if before != now:  # the wrist turns and the hand reshapes first
                 self.current = ReorientController(self.flange_rot, *hand_pose(now, self.skills[k].obj),
                                                   then=self.current, rng=self.rng)  # fmt: skip

@@ -54,10 +54,9 @@ def preceding(name: str) -> list[str]:
     return [*preceding(before), before] if before else []
 
 
-def _expert_steps(skills: list[str] | tuple[str, ...], hands: list[str]) -> int:
-    """The experts' longest run through `skills` (`SimSkill.steps`), with a wrist turn
-    (`reorient.STEPS`) wherever consecutive `hands` differ (`hands` may start with the hand held before)."""
-    turns = sum(a != b for a, b in zip(hands, hands[1:], strict=False))
+def _expert_steps(skills: list[str], turns: int) -> int:
+    """The experts' longest run through `skills` (`SimSkill.steps`) with `turns` wrist turns
+    (`reorient.STEPS` each) between them."""
     return sum(SIM_SKILLS[s].steps for s in skills) + turns * reorient.STEPS
 
 
@@ -72,14 +71,17 @@ class Task:
         # The skills run at reset: `prep`, or those naturally before the first skill.
         self.prep = list(prep) if prep is not None else preceding(skills[0])
         chain = [*self.prep, *skills]
-        # A chain that stands the bottle up (flip) starts with it lying, until that skill is done.
-        up = next((i for i, s in enumerate(chain) if SIM_SKILLS[s].stands_up), -1)
-        self.lying = [i <= up for i in range(len(chain))]
-        hands = [SIM_SKILLS[s](object_name, lying).hand for s, lying in zip(chain, self.lying, strict=True)]
-        episode_hands = hands[max(len(self.prep) - 1, 0):]  # from the hand the prep leaves
-        self.episode_length = math.ceil(1.5 * _expert_steps(skills, episode_hands))
-        self.prep_budget = 2 * _expert_steps(self.prep, hands[: len(self.prep)])  # steps the prep may take at reset
-        self.hand, self.start_hand = hands[0], episode_hands[0]
+        # Up to a flip in the chain, the object is still to be flipped (the bottle lies on its side).
+        flip = next((i for i, s in enumerate(chain) if SIM_SKILLS[s].stands_up), -1)
+        self.to_flip = [i <= flip for i in range(len(chain))]
+        skill_chain = [SIM_SKILLS[s](object_name, lying) for s, lying in zip(chain, self.to_flip, strict=True)]
+        # The wrist turns before skill i where the hand skill i-1 leaves differs from skill i's.
+        turns = [i > 0 and a.hand_after != b.hand for i, (a, b) in enumerate(zip([None, *skill_chain], skill_chain))]
+        n = len(self.prep)
+        self.episode_length = math.ceil(1.5 * _expert_steps(self.skills, sum(turns[n:])))
+        self.prep_budget = 2 * _expert_steps(self.prep, sum(turns[:n]))  # steps the prep may take at reset
+        self.hand = skill_chain[0].hand  # the hand the robot starts with
+        self.start_hand = skill_chain[n - 1].hand_after if n else self.hand  # ... and holds as the episode starts
 
     def reset(self, env: DexSkillsSimEnv, rng: np.random.Generator) -> None:
         """Place the objects (the task's randomised) and the robot, run the preceding skills'
@@ -87,7 +89,7 @@ class Task:
         for name, (x, y) in _PARKED.items():
             if name != self.object_name:
                 env.place_object(name, (x, y), yaw=0.0)
-        if self.object_name == BOTTLE.name and self.lying[0]:
+        if self.object_name == BOTTLE.name and self.to_flip[0]:
             # On its side, mouth towards -y: standing it up rolls the wrist so that a quarter
             # turn about the vertical reaches the side grasp; it then stands clear of the bowl.
             env.place_object(self.object_name, (0.45 + rng.uniform(-0.03, 0.03), 0.06 + rng.uniform(-0.04, 0.04)),
@@ -96,7 +98,9 @@ class Task:
             env.place_object(self.object_name, (0.42 + rng.uniform(-0.03, 0.03), rng.uniform(-0.04, 0.04)),
                              yaw=rng.uniform(-0.1, 0.1))  # fmt: skip
         else:  # long side facing the robot: the palm-down hand closes across the narrow side
-            env.place_object(self.object_name, (0.5 + rng.uniform(-0.05, 0.05), rng.uniform(-0.08, 0.08)),
+            # One to flip lies left of centre: stood on its end it swings 9 cm towards the bowl.
+            y = rng.uniform(0.0, 0.08) if self.to_flip[0] else rng.uniform(-0.08, 0.08)
+            env.place_object(self.object_name, (0.5 + rng.uniform(-0.05, 0.05), y),
                              yaw=np.pi / 2 + rng.uniform(-0.05, 0.05))  # fmt: skip
         self._place_robot(env)
         self._expert_seed = int(rng.integers(2**31))
@@ -104,11 +108,11 @@ class Task:
         self._flange_rot = reorient.hand_pose(self.hand, self.object_name)[0]
         self.prepared = True  # whether every preceding skill met its goal (else the start is off)
         if self.prep:  # the preceding skills' chain, judged as an episode's is
-            self._begin_chain(env, self.prep, self.lying[: len(self.prep)])
+            self._begin_chain(env, self.prep, self.to_flip[: len(self.prep)])
             expert = ChainExpert(self.chain, lambda: self.skills_done, self._flange_rot, prep_rng)
             self.prepared = env.run_expert(expert, lambda: self.is_success(env), self.prep_budget) < self.prep_budget
             self._flange_rot = expert.flange_rot  # where the chain left the wrist
-        self._begin_chain(env, self.skills, self.lying[len(self.prep) :])
+        self._begin_chain(env, self.skills, self.to_flip[len(self.prep) :])
 
     def _begin_chain(self, env: DexSkillsSimEnv, names: list[str], lying: list[bool]) -> None:
         self.chain: list[SimSkill] = [SIM_SKILLS[s](self.object_name, y) for s, y in zip(names, lying, strict=True)]

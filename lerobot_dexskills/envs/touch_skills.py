@@ -32,17 +32,21 @@ def pretouch_flange_pos(object_pos: np.ndarray, half_height: float) -> np.ndarra
 
 
 class PreTouchController(scripted.ScriptedController):
-    """`pre_touch`: move the flange above the object (`pretouch_flange_pos`), then hold."""
+    """`pre_touch`: rise to the height of the pose above the object (`pretouch_flange_pos`),
+    move over to it, then hold."""
 
-    first_phase = "move"
+    first_phase = "rise"
 
     def __init__(self, rng: np.random.Generator | None = None, half_height: float = 0.0):
         self.half_height = half_height
         super().__init__(rng=rng)
 
     def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
-        if self.phase == "move":
-            self._move(action, ee_pos, pretouch_flange_pos(pose[:3], self.half_height), 0.005, then="hold")
+        goal = pretouch_flange_pos(pose[:3], self.half_height)
+        if self.phase == "rise":  # the straight fingers reach far down: up to the goal's height first, then across
+            self._move(action, ee_pos, np.array([ee_pos[0], ee_pos[1], max(goal[2], ee_pos[2])]), 0.01, then="move")
+        elif self.phase == "move":
+            self._move(action, ee_pos, goal, 0.005, then="hold")
 
 
 class TouchController(scripted.ScriptedController):
