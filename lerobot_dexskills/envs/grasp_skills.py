@@ -42,7 +42,7 @@ def grasp_controller(obj: str, rng: np.random.Generator | None, stop_at: str | N
 def grasp_pose(env: DexSkillsSimEnv, obj: str, lying: bool = False) -> np.ndarray:
     """The flange position of the grasp of `obj` where it is now."""
     c = grasp_controller(obj, None, lying=lying)
-    return scripted.grasp_flange_pos(env.object_pos(obj), c.rot, c.point)
+    return scripted.grasp_flange_pos(env.object_pos(obj), c.hand_rot(env.object_rot(obj)), c.point)
 
 
 class FlangeController(scripted.ScriptedController):

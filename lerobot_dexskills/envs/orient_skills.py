@@ -268,6 +268,7 @@ class RotateController(scripted.GraspController):
     def __init__(self, rng: np.random.Generator | None = None, side: bool = False):
         if side:
             self.rot, self.point, self.approach = scripted.SIDE_GRASP, scripted.BOTTLE_GRASP_POINT, scripted.SIDE_APPROACH
+            self.aligns = False
         super().__init__(rng=rng)
 
     def reset(self) -> None:

@@ -68,6 +68,22 @@ POUR_TILT = 2.6  # total tilt (rad): 150 deg, mouth down, so the spheres roll pa
 CARRY_MOUTH_HEIGHT = 0.30  # mouth height over the bowl, upright: the bottom clears the bowl (m)
 POUR_MOUTH_HEIGHT = 0.12  # mouth height at full tilt, lowered in proportion to the tilt (m)
 DRIFT_M = 0.003  # per-step scale of the smooth drift on free-space moves (m)
+# A palm-down grasp turns the wrist about the vertical to square the hand to an object lying
+# askew by more than this (rad): every task places its objects within it, a flipped sponge lands
+# up to ~13 deg off, where the open hand (10.7 cm between fingertip pads) no longer clears it.
+ALIGN_DEADBAND = np.deg2rad(4.0)
+ALIGN_STEP = 0.08  # wrist turn per step while squaring the grasp (rad)
+
+
+def grasp_yaw(object_rot: np.ndarray) -> float:
+    """The wrist turn about the vertical (rad) that squares a palm-down grasp to a flat object
+    (its y axis, across its narrow side, along the hand's closing axis, world x), less
+    `ALIGN_DEADBAND`; 0 for an object not lying flat."""
+    across = object_rot[:, 1]
+    if abs(across[2]) > 0.5:
+        return 0.0
+    yaw = (np.arctan2(across[1], across[0]) + np.pi / 2) % np.pi - np.pi / 2
+    return float(np.sign(yaw) * max(abs(yaw) - ALIGN_DEADBAND, 0.0))
 
 
 def grasp_flange_pos(
@@ -138,6 +154,7 @@ class GraspController(ScriptedController):
 
     first_phase = "reach"
     rot, point, approach = PALM_DOWN, GRASP_POINT, np.array([0.0, 0.0, PREGRASP_LIFT])
+    aligns = True  # squares the hand to the object while reaching (`grasp_yaw`); the bottle's grasps do not
 
     def __init__(self, max_ee_step_m: float = 0.02, rng: np.random.Generator | None = None, stop_at: str | None = None):
         self.stop_at = stop_at  # a phase to hold in instead (`reach` stops at "approach", `pre_grasp` at "close")
@@ -147,13 +164,25 @@ class GraspController(ScriptedController):
         super().reset()
         self.squeeze = 0
         self.lift_top = 0.0
+        self.hand: np.ndarray | None = None  # the grasp's flange orientation, fixed as it starts
+
+    def hand_rot(self, object_rot: np.ndarray) -> np.ndarray:
+        """The flange orientation of this grasp of an object at `object_rot`."""
+        yaw = grasp_yaw(object_rot) if self.aligns else 0.0
+        return Rotation.from_rotvec([0.0, 0.0, yaw]).as_matrix() @ self.rot
 
     def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
-        grasp = grasp_flange_pos(pose[:3], self.rot, self.point)
+        if self.hand is None:  # outside a chain the wrist's orientation is unknown: it is not turned
+            turns = self.aligns and self.flange_rot is not None
+            self.hand = self.hand_rot(Rotation.from_quat(pose[3:7]).as_matrix()) if turns else self.rot
+        grasp = grasp_flange_pos(pose[:3], self.hand, self.point)
         if self.phase == self.stop_at:
             return
         if self.phase == "reach":
             self._move(action, ee_pos, grasp + self.approach, 0.01, then="approach")
+            if self.aligns and self.flange_rot is not None:  # square the wrist to the grasp on the way
+                turn = Rotation.from_matrix(self.hand @ self.flange_rot.T).as_rotvec()
+                action[3:6] = turn * min(1.0, ALIGN_STEP / max(np.linalg.norm(turn), 1e-9))
         elif self.phase == "approach":
             self._move(action, ee_pos, grasp, 0.006, then="close")
         elif self.phase == "close":
@@ -175,7 +204,7 @@ class GraspController(ScriptedController):
 class SideGraspController(GraspController):
     """The bottle standing on the table: the same grasp from the side, approached along +x."""
 
-    rot, point, approach = SIDE_GRASP, BOTTLE_GRASP_POINT, SIDE_APPROACH
+    rot, point, approach, aligns = SIDE_GRASP, BOTTLE_GRASP_POINT, SIDE_APPROACH, False
 
 
 class LyingBottleGraspController(GraspController):
@@ -183,7 +212,7 @@ class LyingBottleGraspController(GraspController):
     its width, as the others are grasped, its centre as far out as in the side grasp (lying,
     it is 7 cm tall, so the finger links clear its top)."""
 
-    point = BOTTLE_GRASP_POINT
+    point, aligns = BOTTLE_GRASP_POINT, False
 
 
 class WipeController(ScriptedController):
