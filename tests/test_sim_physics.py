@@ -11,7 +11,7 @@ from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
 from lerobot_dexskills.envs.tasks import TASKS
 from lerobot_dexskills.recording import task_groups
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS
-from lerobot_dexskills.sim.scene import ARM_COLLISION_LINKS, build_model
+from lerobot_dexskills.sim.scene import ARM_COLLISION_LINKS, BOTTLE, N_SPHERES, build_model
 
 
 def run_expert(env, seed, policy=None):
@@ -71,6 +71,33 @@ def test_reset_is_a_function_of_task_and_seed(task):
     other = DexSkillsSimEnv(task, render_mode=None)
     other.reset(seed=8)
     assert not np.allclose(other.sim.data.qpos, fresh.sim.data.qpos)
+
+
+def _spheres_inside_bottle(env) -> int:
+    rot, centre = env.object_rot("bottle"), env.object_pos("bottle")
+    half = np.array(BOTTLE.size) / 2
+    return sum(bool(np.all(np.abs(rot.T @ (env.object_pos(f"sphere_{i}") - centre)) < half)) for i in range(N_SPHERES))
+
+
+@pytest.mark.parametrize("task", ["flip", "flip_sponge"])
+def test_flip_turns_the_object_over_and_lets_go(task):
+    """The bottle starts on its side and ends standing, its spheres still inside; the sponge
+    ends face down; neither is touched once the goal is met (seen on the object, not the expert)."""
+    for seed in (3, 4):
+        env = DexSkillsSimEnv(task, render_mode=None)
+        env.reset(seed=seed)
+        obj = env._task.object_name
+        up_before = env.object_rot(obj)[2, 2]
+        info = run_expert(env, seed)
+        up_after = env.object_rot(obj)[2, 2]
+        assert info["is_success"], (task, seed)
+        assert env.fingertips_on(obj) == 0 and not env.contacts().any()
+        if obj == "bottle":
+            assert abs(up_before) < 0.1 and up_after > np.cos(np.deg2rad(10))
+            assert _spheres_inside_bottle(env) == N_SPHERES
+        else:
+            assert up_before > 0.99 and up_after < -np.cos(np.deg2rad(10))
+        env.close()
 
 
 def test_lifted_package_stays_in_the_hand_when_lifting_goes_on():

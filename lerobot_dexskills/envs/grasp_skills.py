@@ -261,7 +261,7 @@ class Release(SimSkill):
 class SetupPosition(SimSkill):
     """Flange within 2 cm of the setup pose, no contact."""
 
-    name, object_name, after, steps = "setup_position", PACKAGE.name, "release", 21
+    name, object_name, after, steps = "setup_position", PACKAGE.name, "release", 24
 
     def met(self, env: DexSkillsSimEnv) -> bool:
         return bool(np.linalg.norm(env.flange_pos() - START_FLANGE) < POSE_TOL and self.free(env))

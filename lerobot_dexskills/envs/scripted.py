@@ -63,6 +63,9 @@ WIPE_PRESS = 0.002  # flange descent per step while pressing: the robot's push-f
 WIPE_CONTACTS = 3  # fingertips (of the 3 fingers; the thumb is folded away) that must touch
 WIPE_PRESS_STEPS = 6  # pressing steps once they touch, before wiping
 WIPE_TRAVEL = 0.12  # flange travel along +x of one wipe (m)
+# Before touching, the flange centres over the object this far behind its middle (m): the
+# fingertips slip ~4 cm over the sponge during a wipe, and at its leading edge they tip it.
+WIPE_SETBACK = 0.01
 TILT_STEP = 0.08  # bottle tilt per step while pouring (rad)
 POUR_TILT = 2.6  # total tilt (rad): 150 deg, mouth down, so the spheres roll past the shoulder
 CARRY_MOUTH_HEIGHT = 0.30  # mouth height over the bowl, upright: the bottom clears the bowl (m)
@@ -216,8 +219,8 @@ class LyingBottleGraspController(GraspController):
 
 
 class WipeController(ScriptedController):
-    """`wipe_forth` / `wipe_back`: from the fingertips above the sponge, press down until most
-    fingertips touch and `WIPE_PRESS_STEPS` more (the robot's push-force limit stops the
+    """`wipe_forth` / `wipe_back`: from the fingertips above the sponge, press down (centring
+    over it until the first touch, `WIPE_SETBACK`) until most fingertips touch and `WIPE_PRESS_STEPS` more (the robot's push-force limit stops the
     descent at its set force), then push the sponge along x (`direction` +1 forth, -1 back)
     on the table by `WIPE_TRAVEL`, still pressing, so it wipes the table under the hand;
     then hold."""
@@ -237,6 +240,9 @@ class WipeController(ScriptedController):
         if self.phase == "hold":
             return
         action[2] = -WIPE_PRESS
+        if self.phase == "press" and not contact.any():  # centre over it while descending, a little behind
+            goal = pose[:3] - self.direction * np.array([WIPE_SETBACK, 0.0, 0.0])
+            action[:2] = self._toward(ee_pos, goal)[:2]
         self.pressed += int(contact.sum() >= WIPE_CONTACTS)
         if self.phase == "press" and self.pressed > WIPE_PRESS_STEPS:
             self.phase, self.wipe_end = "wipe", ee_pos[0] + self.direction * WIPE_TRAVEL

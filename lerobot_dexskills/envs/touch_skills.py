@@ -65,7 +65,7 @@ class TouchController(scripted.ScriptedController):
 class PreTouch(SimSkill):
     """Flange within 2 cm of the pose with the fingertips just above the object, no contact."""
 
-    name, object_name, hand, steps = "pre_touch", SPONGE.name, "fingers_down", 13
+    name, object_name, hand, steps = "pre_touch", SPONGE.name, "fingers_down", 17
 
     def met(self, env: DexSkillsSimEnv) -> bool:
         goal = pretouch_flange_pos(env.object_pos(self.obj), self.half_height)
@@ -79,7 +79,7 @@ class PreTouch(SimSkill):
 class Touch(SimSkill):
     """At least 2 fingertips on the object, displaced less than 5 mm from where it was."""
 
-    name, object_name, after, hand, steps = "touch", SPONGE.name, "pre_touch", "fingers_down", 3
+    name, object_name, after, hand, steps = "touch", SPONGE.name, "pre_touch", "fingers_down", 4
 
     def met(self, env: DexSkillsSimEnv) -> bool:
         moved = np.linalg.norm(env.object_pos(self.obj) - self.ref_pos)
