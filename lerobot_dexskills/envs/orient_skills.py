@@ -1,14 +1,14 @@
 """The orientation skills: twist (roll the held object with the wrist), vertical_place (set
-it down standing on its end), flip (stand the lying bottle up), pre_rotate and rotate (turn
-it in place on the table).
+it down standing on its end), flip (turn it over), pre_rotate and rotate (turn it in place on
+the table).
 
 Twist rolls the wrist about the flange's own axis (the UR5's last joint), along which
 fingers and thumb oppose: the bottle in its side grasp tips its mouth towards +x (away
 from the robot), an object held palm down rolls so that its long side stands up. Vertical Place turns the object's long axis
 upright (the bottle's mouth up), as measured on the object, then lowers it onto the table.
-Flip grasps the lying bottle from above, stands it up as Vertical Place does, lets go and
-backs away. Rotate grasps the object where it stands and turns the hand about the vertical
-through it.
+Flip grasps the object from above, stands it on its end as Vertical Place does and lets go:
+that stands the lying bottle up; the sponge is then toppled face down from behind. Rotate
+grasps the object where it stands and turns the hand about the vertical through it.
 """
 
 from __future__ import annotations

@@ -220,8 +220,9 @@ class LyingBottleGraspController(GraspController):
 
 class WipeController(ScriptedController):
     """`wipe_forth` / `wipe_back`: from the fingertips above the sponge, press down (centring
-    over it until the first touch, `WIPE_SETBACK`) until most fingertips touch and `WIPE_PRESS_STEPS` more (the robot's push-force limit stops the
-    descent at its set force), then push the sponge along x (`direction` +1 forth, -1 back)
+    over it until the first touch, `WIPE_SETBACK`) until most fingertips touch and
+    `WIPE_PRESS_STEPS` more (the robot's push-force limit stops the descent at its set
+    force), then push the sponge along x (`direction` +1 forth, -1 back)
     on the table by `WIPE_TRAVEL`, still pressing, so it wipes the table under the hand;
     then hold."""
 

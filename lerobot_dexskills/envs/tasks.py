@@ -76,7 +76,7 @@ class Task:
         self.to_flip = [i <= flip for i in range(len(chain))]
         skill_chain = [SIM_SKILLS[s](object_name, lying) for s, lying in zip(chain, self.to_flip, strict=True)]
         # The wrist turns before skill i where the hand skill i-1 leaves differs from skill i's.
-        turns = [i > 0 and a.hand_after != b.hand for i, (a, b) in enumerate(zip([None, *skill_chain], skill_chain))]
+        turns = [False] + [a.hand_after != b.hand for a, b in zip(skill_chain, skill_chain[1:])]
         n = len(self.prep)
         self.episode_length = math.ceil(1.5 * _expert_steps(self.skills, sum(turns[n:])))
         self.prep_budget = 2 * _expert_steps(self.prep, sum(turns[:n]))  # steps the prep may take at reset
