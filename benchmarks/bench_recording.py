@@ -18,7 +18,7 @@ import datasets
 
 from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
 from lerobot_dexskills.layout import FPS
-from lerobot_dexskills.recording import _quiet_robot, record, record_episode, resolve_tasks
+from lerobot_dexskills.recording import quiet_robot, record, record_episode, resolve_tasks
 
 
 def main() -> None:
@@ -35,7 +35,7 @@ def main() -> None:
             result = record([task], args.episodes, 0, Path(tmp) / "out", progress=False)
         env = DexSkillsSimEnv(task, render_mode=None)
         start, frames = time.perf_counter(), 0
-        with _quiet_robot():
+        with quiet_robot():
             for seed in range(args.episodes):
                 frames += len(record_episode(env, task, seed) or [])
         sim_s = time.perf_counter() - start
