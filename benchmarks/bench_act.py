@@ -60,7 +60,7 @@ from lerobot_dexskills.recording import record
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "examples"))
 from closed_loop import DEMO_ATTEMPTS, DEMO_SEED, EVAL_SEED, step  # noqa: E402
 
-DEFAULT_TASKS = ("task_b", "task_c", "task_f", "task_k", "task_n")
+DEFAULT_TASKS = ("task_a", "task_b", "task_c", "task_f", "task_k", "task_n")  # A and B, four more
 QUICK_TASKS = ("task_b", "task_f")
 PAPER_REAL_ROBOT = ("task_a", "task_b")  # the paper's two real-robot tasks
 DEMO_ATTEMPTS_N10 = 14  # expert attempts from DEMO_SEED to find 10 successes
