@@ -243,7 +243,7 @@ class Flip(SimSkill):
     (within 10 deg), flat on the table, at rest, no fingertip on it."""
 
     name, object_name, after, steps = "flip", BOTTLE.name, "reach", 120
-    objects, stands_up, turns_wrist = (BOTTLE.name, SPONGE.name), True, True
+    objects, flips, turns_wrist = (BOTTLE.name, SPONGE.name), True, True
 
     def met(self, env: DexSkillsSimEnv) -> bool:
         rot, pos = env.object_rot(self.obj), env.object_pos(self.obj)

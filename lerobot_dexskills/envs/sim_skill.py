@@ -46,7 +46,7 @@ class SimSkill(abc.ABC):
     hand: HandPose = "palm_down"  # how it holds the hand (an instance on the lying bottle: "top")
     objects: ClassVar[tuple[str, ...]] = tuple(o.name for o in OBJECTS)  # the objects it exists for
     steps: ClassVar[int]  # its expert's longest run to the goal in any task (bench_sim_skills, 50 seeds)
-    stands_up: ClassVar[bool] = False  # it stands the bottle up: a chain with it starts with the bottle lying (flip)
+    flips: ClassVar[bool] = False  # it turns its object over: a chain with it starts with the object unturned
     turns_wrist: ClassVar[bool] = False  # it leaves the wrist turned from `hand`: the next skill turns it first (flip)
 
     def __init__(self, object_name: str, lying: bool = False):

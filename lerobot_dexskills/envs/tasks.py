@@ -72,7 +72,7 @@ class Task:
         self.prep = list(prep) if prep is not None else preceding(skills[0])
         chain = [*self.prep, *skills]
         # Up to a flip in the chain, the object is still to be flipped (the bottle lies on its side).
-        flip = next((i for i, s in enumerate(chain) if SIM_SKILLS[s].stands_up), -1)
+        flip = next((i for i, s in enumerate(chain) if SIM_SKILLS[s].flips), -1)
         self.to_flip = [i <= flip for i in range(len(chain))]
         skill_chain = [SIM_SKILLS[s](object_name, lying) for s, lying in zip(chain, self.to_flip, strict=True)]
         # The wrist turns before skill i where the hand skill i-1 leaves differs from skill i's.
