@@ -23,22 +23,27 @@ import torch
 from lerobot.datasets import LeRobotDataset
 from lerobot.datasets.feature_utils import get_delta_indices
 
+from lerobot_dexskills.policies.dexskills.configuration_dexskills import DexSkillsConfig
 
-RECOMMENDED_EPOCHS = 30  # passes over the primitives: the recipe behind the policy's defaults
+
+RECOMMENDED_EPOCHS = 30  # segmenter passes over the primitives: the recipe behind the policy's defaults
 RECOMMENDED_BATCH_SIZE = 1024
 
 
-def recommended_train_args(primitives: Path, output: Path, *, num_frames: int, epochs: int = RECOMMENDED_EPOCHS,
+def recommended_train_args(primitives: Path, output: Path, *, num_frames: int, epochs: float = RECOMMENDED_EPOCHS,
                            extra: tuple[str, ...] = ()) -> list[str]:
-    """`dexskills train` flags for `epochs` passes over a primitives dataset of `num_frames` frames
-    (the cosine schedule decays over the whole run; one checkpoint at the end)."""
-    steps = math.ceil(epochs * num_frames / RECOMMENDED_BATCH_SIZE)
+    """`dexskills train` flags for `epochs` segmenter passes over a primitives dataset of `num_frames`
+    frames (`segmenter_update_every` times as many batches: the skill bank learns from every one; the
+    cosine schedule decays over the whole run; one checkpoint at the end)."""
+    every = DexSkillsConfig.segmenter_update_every
+    epoch = math.ceil(num_frames / RECOMMENDED_BATCH_SIZE) * every  # batches per segmenter epoch
+    steps = math.ceil(epochs * num_frames / RECOMMENDED_BATCH_SIZE) * every
     return [
         "--policy.type=dexskills", "--policy.device=cpu", "--policy.push_to_hub=false",
         "--dataset.repo_id=local/dexskills_primitives", f"--dataset.root={primitives}",
         f"--output_dir={output}", f"--steps={steps}", f"--batch_size={RECOMMENDED_BATCH_SIZE}", "--num_workers=0",
-        f"--policy.scheduler_warmup_steps={math.ceil(num_frames / RECOMMENDED_BATCH_SIZE)}",  # one epoch
-        f"--policy.scheduler_decay_steps={steps}", f"--save_freq={steps}", "--log_freq=20", "--wandb.enable=false", *extra,
+        f"--policy.scheduler_warmup_steps={epoch}", f"--policy.scheduler_decay_steps={steps}", f"--save_freq={steps}",
+        "--log_freq=20", "--wandb.enable=false", *extra,
     ]
 
 

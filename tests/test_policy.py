@@ -43,7 +43,8 @@ def test_config_derives_window_indices_and_validates():
     assert DexSkillsConfig(fps=10).observation_delta_indices == [-2, -1, 0, 1]
     for bad, match in [({"variant": "magic"}, "variant must be one of"), ({"mode": "dream"}, "mode must be"),
                        ({"plan": "reach,fly"}, "unknown skill name"), ({"window_offsets_s": (-0.125, 0.0)}, "whole number of frames"),
-                       ({"variant": "pretrained_ae", "pretrain_steps": 1000}, "its label decoder never trains")]:
+                       ({"variant": "pretrained_ae", "pretrain_steps": 3000}, "its label decoder never trains"),
+                       ({"segmenter_update_every": 0}, "segmenter_update_every must be >= 1")]:
         with pytest.raises(ValueError, match=match):
             DexSkillsConfig(**bad)
 
@@ -60,7 +61,7 @@ def test_fps_is_checked_against_the_dataset():
 @pytest.mark.parametrize("variant", ["dexskills", "pretrained_ae", "feature_recovery", "feature_encoder", "raw_haptic", "calculated_features"])
 def test_every_variant_trains_and_logs_its_parts(variant):
     torch.manual_seed(0)
-    policy = DexSkillsPolicy(tiny_config(variant=variant, pretrain_steps=2, dropout=0.0, input_noise_std=0.0, offset_noise_std=0.0, scale_noise_std=0.0))
+    policy = DexSkillsPolicy(tiny_config(variant=variant, pretrain_steps=2, segmenter_update_every=1, dropout=0.0, input_noise_std=0.0, offset_noise_std=0.0, scale_noise_std=0.0))
     opt = torch.optim.Adam(policy.parameters(), lr=1e-2)
     batch = train_batch(tasks=["reach", "grasp"] * 4)
     losses = []
@@ -77,7 +78,7 @@ def test_every_variant_trains_and_logs_its_parts(variant):
 
 
 def test_pretrained_ae_stages_train_disjoint_parts():
-    policy = DexSkillsPolicy(tiny_config(variant="pretrained_ae", pretrain_steps=1))
+    policy = DexSkillsPolicy(tiny_config(variant="pretrained_ae", pretrain_steps=1, segmenter_update_every=1))
     batch = train_batch()
     loss, stats = policy(batch)  # stage 1: autoencoder only
     loss.backward()
@@ -88,6 +89,21 @@ def test_pretrained_ae_stages_train_disjoint_parts():
     loss.backward()
     assert all(p.grad is None for p in policy.segmenter.autoencoder_parameters())
     assert any(p.grad is not None for p in policy.segmenter.label_decoder_parameters())
+
+
+def test_the_segmenter_learns_from_one_batch_in_k_the_bank_from_every_one():
+    policy = DexSkillsPolicy(tiny_config(segmenter_update_every=3))
+    batch = train_batch(tasks=["reach", "grasp"] * 4)
+    for step in range(6):
+        policy.zero_grad(set_to_none=True)
+        loss, stats = policy(batch)
+        loss.backward()
+        segmenter_grads = [p.grad is not None for p in policy.segmenter.parameters()]
+        assert all(segmenter_grads) if step % 3 == 0 else not any(segmenter_grads), step
+        assert ("segmenter_loss" in stats) == (step % 3 == 0)
+        assert all(p.grad is not None for s in ("reach", "grasp") for p in policy.skill_bank.mlps[skill(s).index].parameters())
+    policy.eval()  # evaluation losses always include the segmenter's
+    assert "segmenter_loss" in policy(batch)[1]
 
 
 def test_training_needs_skill_labels():

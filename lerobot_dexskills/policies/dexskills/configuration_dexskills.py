@@ -114,6 +114,12 @@ class DexSkillsConfig(PreTrainedConfig):
             trained and why).
         segmenter_loss_weight / skill_bank_loss_weight / termination_loss_weight: weights of the parts
             in `forward`'s loss.
+        segmenter_update_every: the segmenter learns from one training batch in this many; the skill
+            bank and the termination heads learn from every batch. Each skill's MLP sees only its
+            skill's rows of a batch and needs several times the segmenter's updates to fit (sim
+            primitives, held-out action MSE of pre_grasp: 0.029 after 1142 updates, 0.008 after
+            3426), while a batch without the segmenter costs a fraction of one with it. The
+            schedules (`scheduler_*`, `pretrain_steps`) count every batch.
 
     Offline segmentation (`dexskills segment` / `evaluate` / `annotate`: a whole recording at once):
         offline_decoder: `paper`, the authors' frame-wise look-ahead smoothing over `smoothing_window_s`;
@@ -152,8 +158,9 @@ class DexSkillsConfig(PreTrainedConfig):
 
     Optimiser: AdamW (`optimizer_lr`, `optimizer_weight_decay`, `optimizer_grad_clip_norm`), cosine
     decay with warm-up (`scheduler_warmup_steps`, `scheduler_decay_steps`, `scheduler_decay_lr`); the
-    defaults are the recipe for 30 epochs of the release's primitives at batch 1024 (about one epoch
-    of warm-up), chosen on held-out development recordings only (README, "Segmentation results").
+    defaults are the recipe for 30 segmenter epochs of the release's primitives at batch 1024 (30 x
+    `segmenter_update_every` passes of the data, about one segmenter epoch of warm-up), chosen on
+    held-out development recordings only (README, "Segmentation results").
     """
 
     feature_layout_version: int = FEATURE_LAYOUT_VERSION
@@ -175,7 +182,7 @@ class DexSkillsConfig(PreTrainedConfig):
     label_padded_windows: bool = True
     reconstruction_weight: float = 1.0
     classification_weight: float = 1.0
-    pretrain_steps: int = 279  # half the default schedule
+    pretrain_steps: int = 1116  # half the default schedule
     pretrain_dropout: float = 0.0
     excluded_feature_dims: tuple[int, ...] = tuple(range(71, 83))
     normalization_std_floor: float = 1e-2
@@ -188,6 +195,7 @@ class DexSkillsConfig(PreTrainedConfig):
     segmenter_loss_weight: float = 1.0
     skill_bank_loss_weight: float = 1.0
     termination_loss_weight: float = 1.0
+    segmenter_update_every: int = 4
 
     offline_decoder: str = "paper"
     decoder_duration_log_std: float = 0.6
@@ -208,8 +216,8 @@ class DexSkillsConfig(PreTrainedConfig):
     optimizer_lr: float = 2e-3
     optimizer_weight_decay: float = 1e-4
     optimizer_grad_clip_norm: float = 1.0
-    scheduler_warmup_steps: int = 20
-    scheduler_decay_steps: int = 558
+    scheduler_warmup_steps: int = 80
+    scheduler_decay_steps: int = 2232
     scheduler_decay_lr: float = 1e-6
 
     normalization_mapping: dict[str, NormalizationMode] = field(
@@ -252,6 +260,8 @@ class DexSkillsConfig(PreTrainedConfig):
                 f"pretrained_ae: pretrain_steps ({self.pretrain_steps}) must be in [0, scheduler_decay_steps = "
                 f"{self.scheduler_decay_steps}), else its label decoder never trains; set both for the run's --steps"
             )
+        if self.segmenter_update_every < 1:
+            raise ValueError(f"segmenter_update_every must be >= 1, got {self.segmenter_update_every}")
         if not (0.0 <= self.dropout < 1.0 and 0.0 <= self.pretrain_dropout < 1.0):
             raise ValueError(f"dropout and pretrain_dropout must be in [0, 1), got {self.dropout}, {self.pretrain_dropout}")
         if self.normalization_std_floor <= 0:

@@ -197,26 +197,10 @@ class DexSkillsPolicy(PreTrainedPolicy):
 
     def forward(self, batch: dict[str, Tensor]) -> tuple[Tensor, dict]:
         labels = self._labels(batch)
-        x, target, valid = self._windows(batch)
         cfg = self.config
-        labelled = torch.ones_like(valid) if cfg.label_padded_windows else self._input_real(batch)
-        if self.training:
-            x, target = self._augment(x, target)
-        out = self.segmenter(x)
         stats: dict[str, float] = {}
-        pretraining = cfg.variant == "pretrained_ae" and int(self.train_step) < cfg.pretrain_steps
-        if cfg.variant == "pretrained_ae" and not pretraining:  # stage 2: label decoder on the frozen AE
-            logits = self.segmenter.label_head(self.segmenter.label_trunk(out.latent.detach()))
-        else:
-            logits = out.logits
-        ce = F.cross_entropy(logits[labelled], labels[labelled], label_smoothing=cfg.label_smoothing) if labelled.any() else logits.sum() * 0
-        seg_loss = 0 if pretraining else cfg.classification_weight * ce
-        if out.reconstruction is not None and (cfg.variant != "pretrained_ae" or pretraining):
-            mse = F.mse_loss(out.reconstruction[valid], target[valid]) if valid.any() else out.reconstruction.sum() * 0
-            seg_loss = seg_loss + cfg.reconstruction_weight * mse
-            stats["reconstruction_loss"] = mse.item()
-        stats["classification_loss"] = ce.item()
-        stats["segmenter_accuracy"] = (logits[labelled].argmax(-1) == labels[labelled]).float().mean().item() if labelled.any() else math.nan
+        segmenter_batch = not self.training or int(self.train_step) % cfg.segmenter_update_every == 0
+        seg_loss = self._segmenter_loss(batch, labels, stats) if segmenter_batch else None
 
         real = self._released(batch)
         phase = self._phase(self._timestamps(batch) * cfg.fps, labels)
@@ -225,15 +209,41 @@ class DexSkillsPolicy(PreTrainedPolicy):
         bank_loss = F.mse_loss(actions, batch["action"][real]) if real.any() else actions.sum() * 0
         stats["skill_bank_loss"] = bank_loss.item()
         stats["skill_bank_frames"] = float(real.float().mean())
-        loss = cfg.segmenter_loss_weight * seg_loss + cfg.skill_bank_loss_weight * bank_loss
+        loss = cfg.skill_bank_loss_weight * bank_loss
+        if seg_loss is not None:
+            loss = loss + cfg.segmenter_loss_weight * seg_loss
         if len(self.episode_length) and real.any():
             term = F.mse_loss(self._predicted_time_left(bank_obs, labels[real]), self._time_left(batch)[real])
             loss = loss + cfg.termination_loss_weight * term
             stats["termination_loss"] = term.item()
-        stats["segmenter_loss"] = float(seg_loss.detach()) if isinstance(seg_loss, Tensor) else float(seg_loss)
         if self.training:
             self.train_step += 1
         return loss, stats
+
+    def _segmenter_loss(self, batch: dict[str, Tensor], labels: Tensor, stats: dict[str, float]) -> Tensor:
+        """The segmenter's loss on `batch` (label cross-entropy and the autoencoder's reconstruction,
+        as the variant trains them), its parts logged into `stats`."""
+        cfg = self.config
+        x, target, valid = self._windows(batch)
+        labelled = torch.ones_like(valid) if cfg.label_padded_windows else self._input_real(batch)
+        if self.training:
+            x, target = self._augment(x, target)
+        out = self.segmenter(x)
+        pretraining = cfg.variant == "pretrained_ae" and int(self.train_step) < cfg.pretrain_steps
+        if cfg.variant == "pretrained_ae" and not pretraining:  # stage 2: label decoder on the frozen AE
+            logits = self.segmenter.label_head(self.segmenter.label_trunk(out.latent.detach()))
+        else:
+            logits = out.logits
+        ce = F.cross_entropy(logits[labelled], labels[labelled], label_smoothing=cfg.label_smoothing) if labelled.any() else logits.sum() * 0
+        seg_loss = 0 if pretraining else cfg.classification_weight * ce  # pretraining: the reconstruction alone
+        if out.reconstruction is not None and (cfg.variant != "pretrained_ae" or pretraining):
+            mse = F.mse_loss(out.reconstruction[valid], target[valid]) if valid.any() else out.reconstruction.sum() * 0
+            seg_loss = seg_loss + cfg.reconstruction_weight * mse
+            stats["reconstruction_loss"] = mse.item()
+        stats["classification_loss"] = ce.item()
+        stats["segmenter_accuracy"] = (logits[labelled].argmax(-1) == labels[labelled]).float().mean().item() if labelled.any() else math.nan
+        stats["segmenter_loss"] = float(seg_loss)
+        return seg_loss
 
     def _augment(self, x: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
         """A per-window gain and offset shared by every frame of input and target (a session
