@@ -2,9 +2,12 @@
 
     python examples/closed_loop.py --output DIR [--quick] [--eval-seed-start S] [--episodes N] [--videos K]
 
-1. `dexskills record --tasks skills`: scripted demonstrations of every primitive skill the
-   simulator has, on every object and from every start a long-horizon task gives it (the task's
-   own prefix run at reset; seeds 0..N-1 each), one LeRobot dataset: DIR/sim/primitives.
+1. `dexskills record --tasks skills --action-noise 0.05`: scripted demonstrations of every
+   primitive skill the simulator has, on every object and from every start a long-horizon task
+   gives it (the task's own prefix run at reset; seeds 0..N-1 each), one LeRobot dataset:
+   DIR/sim/primitives. The experts act perturbed and the frames keep their own actions (DART):
+   the bank sees how to recover from the drift its own skills leave, at each start and within
+   the skill.
 2. `dexskills train` (LeRobot's training loop) on it: the segmenter as for the release, the skill
    bank acting with the robot's 18-d action: DIR/train/checkpoints/last/pretrained_model.
 3. The offline decoder (`paper` smoothing or `semi_markov`) is chosen on development
@@ -54,6 +57,7 @@ DEMO_ATTEMPTS = 3
 DEV_SEED = 150_000  # development demonstrations that choose the offline decoder
 DECODERS = ("paper", "semi_markov")
 EVAL_SEED = 200_000  # evaluation seeds start here by default
+ACTION_NOISE = 0.05  # the primitives' DART noise: at 0.1 the expert's pre_grasp after the flip fell to 2/5
 METHODS = {  # name -> (plans, transition)
     "oracle_plan_oracle_transitions": ("oracle", "oracle"),
     "oracle_plan_auto": ("oracle", "auto"),
@@ -142,6 +146,8 @@ def main() -> None:
     parser.add_argument("--epochs", type=int, help="training passes over the primitives (default 30, quick 8)")
     parser.add_argument("--videos", type=int, default=0, help="then a separate rendered run of (c): this many episodes "
                         "per long-horizon task, LeRobot's videos under DIR/videos (rendering costs ~70 ms a frame)")
+    parser.add_argument("--action-noise", type=float, default=ACTION_NOISE, help="the primitives' action noise "
+                        "(`dexskills record --action-noise`; 0: the experts' own motion)")
     parser.add_argument("--batch-size", type=int, help="evaluation envs run together (LeRobot's vectorised envs; "
                         "default: all of a task's evaluation episodes at once)")
     args = parser.parse_args()
@@ -159,7 +165,8 @@ def main() -> None:
 
     t = time.perf_counter()
     primitives = out / "sim" / "primitives"
-    result = record(resolve_tasks("skills"), n_demos, TRAIN_SEED, primitives, overwrite=True, held_out=held_out)
+    result = record(resolve_tasks("skills"), n_demos, TRAIN_SEED, primitives, overwrite=True, held_out=held_out,
+                    action_noise=args.action_noise)
     timings["record"] = time.perf_counter() - t
     t = time.perf_counter()
     train_dir = out / "train"
@@ -170,7 +177,8 @@ def main() -> None:
     ckpt = train_dir / "checkpoints" / "last" / "pretrained_model"
 
     results: dict = {"methods": {}, "per_skill": {}, "segmentation": None, "seeds": {
-        "train": [TRAIN_SEED, TRAIN_SEED + n_demos], "demonstration": DEMO_SEED, "eval": [eval_seeds.start, eval_seeds.stop]}}
+        "train": [TRAIN_SEED, TRAIN_SEED + n_demos], "demonstration": DEMO_SEED, "eval": [eval_seeds.start, eval_seeds.stop]},
+        "primitives": {"action_noise": args.action_noise, "recorded": result.counts}}
     if long_horizon:
         t = time.perf_counter()
         dev, demos = out / "sim" / "development", out / "sim" / "demonstrations"

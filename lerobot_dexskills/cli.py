@@ -61,7 +61,8 @@ def _record(args: argparse.Namespace) -> int:
     tasks = resolve_tasks(args.tasks)
     held_out = parse_seed_range(args.held_out_seeds) if args.held_out_seeds else None
     try:
-        result = record(tasks, args.episodes, args.seed, Path(args.output), overwrite=args.overwrite, held_out=held_out)
+        result = record(tasks, args.episodes, args.seed, Path(args.output), overwrite=args.overwrite, held_out=held_out,
+                        action_noise=args.action_noise)
     except RecordingInterrupted as exc:
         if args.summary and exc.result is not None:
             write_summary(args.summary, exc.result)
@@ -145,6 +146,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--summary", help='also write {"tasks": {name: {"attempts", "successes"}}} to this JSON file')
     p.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it exists (once the new one is complete)")
     p.add_argument("--held-out-seeds", metavar="A:B", help="seeds A <= s < B reserved for evaluation: refused if S..S+N-1 meets them")
+    p.add_argument("--action-noise", type=float, default=0.0, metavar="F",
+                   help="perturb the experts' flange motion (std F x its per-step caps, the start's experts included) "
+                        "and label each frame with the expert's own action: demonstrations of recovering (DART)")
     p.set_defaults(func=_record)
 
     p = sub.add_parser("push", help="push a converted dataset to the Hugging Face Hub")

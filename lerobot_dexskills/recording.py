@@ -8,7 +8,8 @@ true is counted and discarded, never written. Frames go straight through
 keep real time), with the env's feature extractor reset by every `reset()`. Per frame:
 `observation.state` (27), `observation.haptic_features` (83), `observation.environment_state`
 (14), `observation.skills_done` (1), `action` (18: what the robot sent, after its safety
-limits), `task` (the env's task description: a primitive task's skill name, a long-horizon
+limits; with `action_noise` the expert's action as the safety would have sent it, while the
+robot executes it perturbed: demonstrations that show how to recover), `task` (the env's task description: a primitive task's skill name, a long-horizon
 task's name) and `skill.index` (the skill the expert is executing: for a long-horizon task,
 the chain's current skill, which changes when the previous one's goal is met).
 
@@ -135,13 +136,15 @@ class RecordingInterrupted(RuntimeError):
         self.result = result
 
 
-def record_episode(env: DexSkillsSimEnv, task: str, seed: int) -> list[dict] | None:
+def record_episode(env: DexSkillsSimEnv, task: str, seed: int, action_noise: float = 0.0) -> list[dict] | None:
     """One attempt of `task`'s expert from `reset(seed)` on `env` (an env of `task`): its
     frames if it succeeds from a start whose preceding skills met their goals, else None. A long-horizon expert hands from one skill's expert to
-    the next when that skill's goal is met; each frame's `skill.index` is the skill executing."""
+    the next when that skill's goal is met; each frame's `skill.index` is the skill executing.
+    `action_noise` (module docstring): the robot executes the expert's action perturbed, and
+    the frame's action is the expert's own, as the robot's safety would have sent it."""
     if env.task != task:
         raise ValueError(f"record_episode: the env runs {env.task!r}, not {task!r}")
-    obs, info = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed, options={"action_noise": action_noise})
     if not env._task.prepared:  # the skills run at reset missed a goal: not the start this task demonstrates
         return None
     controller = env._task.expert()  # the chain of the task's skill experts (one for a primitive task)
@@ -149,11 +152,13 @@ def record_episode(env: DexSkillsSimEnv, task: str, seed: int) -> list[dict] | N
     for _ in range(env._task.episode_length):
         action = controller.act(obs["agent_pos"], obs["environment_state"])
         index = skill(controller.skill).index  # the skill this action executes
-        next_obs, _, terminated, _, info = env.step(action)
+        label = env.robot.safe_action(dict(zip(ACTION_KEYS, action.tolist(), strict=True))) if action_noise else None
+        next_obs, _, terminated, _, info = env.step(env.perturbed(action))
         frames.append({
             "observation.state": obs["agent_pos"], "observation.haptic_features": obs["haptic_features"],
             "observation.environment_state": obs["environment_state"], "observation.skills_done": obs["skills_done"],
-            "action": info["sent_action"], "skill.index": np.array([index]), "task": env.task_description,
+            "action": info["sent_action"] if label is None else np.array([label[k] for k in ACTION_KEYS], dtype=np.float32),
+            "skill.index": np.array([index]), "task": env.task_description,
         })
         obs = next_obs
         if terminated:
@@ -162,11 +167,14 @@ def record_episode(env: DexSkillsSimEnv, task: str, seed: int) -> list[dict] | N
 
 
 def record(tasks: list[str], episodes: int, seed: int, output: Path | str, *, overwrite: bool = False,
-           held_out: range | None = None, repo_id: str = "local/dexskills_sim", progress: bool = True) -> RecordingResult:
+           held_out: range | None = None, repo_id: str = "local/dexskills_sim", progress: bool = True,
+           action_noise: float = 0.0) -> RecordingResult:
     """Record `episodes` attempts of each task into the dataset root `output` (module docstring)."""
     seeds = check_seeds(seed, episodes, held_out)
+    if not 0.0 <= action_noise < 1.0:
+        raise ValueError(f"--action-noise is a fraction of the per-step caps in [0, 1), got {action_noise}")
     with quiet_robot():
-        return _record(tasks, seeds, output, overwrite, held_out, repo_id, progress)
+        return _record(tasks, seeds, output, overwrite, held_out, repo_id, progress, action_noise)
 
 
 @contextlib.contextmanager
@@ -183,7 +191,7 @@ def quiet_robot() -> Iterator[None]:
 
 
 def _record(tasks: list[str], seeds: range, output: Path | str, overwrite: bool, held_out: range | None, repo_id: str,
-            progress: bool) -> RecordingResult:
+            progress: bool, action_noise: float) -> RecordingResult:
     episodes = len(seeds)
     counts = {t: {"attempts": 0, "successes": 0} for t in tasks}
     start, interrupted, frames = time.perf_counter(), False, 0
@@ -197,7 +205,7 @@ def _record(tasks: list[str], seeds: range, output: Path | str, overwrite: bool,
                 env = DexSkillsSimEnv(task, render_mode=None)
                 try:
                     for s in seeds:
-                        demo = record_episode(env, task, s)
+                        demo = record_episode(env, task, s, action_noise)
                         counts[task]["attempts"] += 1
                         if demo is not None:
                             for frame in demo:
@@ -220,6 +228,7 @@ def _record(tasks: list[str], seeds: range, output: Path | str, overwrite: bool,
         result = RecordingResult(Path(output), counts, frames, time.perf_counter() - start, interrupted, seeds)
         report = {"tasks": counts, "episodes_per_task": episodes, "seeds": [seeds.start, seeds.stop],
                   "held_out_seeds": [held_out.start, held_out.stop] if held_out else None, "interrupted": interrupted,
+                  "action_noise": action_noise,
                   "feature_layout_version": FEATURE_LAYOUT_VERSION, "frames": frames}
         (stage / REPORT_FILE).write_text(json.dumps(report, indent=2))
         write_card(dataset.meta, recording_card_kwargs(stage))

@@ -56,7 +56,7 @@ def test_same_seed_same_demonstration(recorded, tmp_path):
 
 def test_failed_attempts_are_counted_not_recorded(tmp_path, monkeypatch):
     real = recording.record_episode
-    monkeypatch.setattr(recording, "record_episode", lambda env, task, seed: None if seed == 1 else real(env, task, seed))
+    monkeypatch.setattr(recording, "record_episode", lambda env, task, seed, *a: None if seed == 1 else real(env, task, seed, *a))
     result = recording.record(["reach"], 3, 0, tmp_path / "out", progress=False)
     assert result.counts == {"reach": {"attempts": 3, "successes": 2}}
     assert LeRobotDataset("local/dexskills_sim", root=tmp_path / "out").meta.total_episodes == 2
@@ -96,6 +96,7 @@ def test_interrupt_keeps_completed_demonstrations_or_nothing(tmp_path, monkeypat
         (["--tasks", "reach", "--held-out-seeds", "5:20"], "seeds 15:17 overlap the held-out seeds 5:20"),
         (["--tasks", "reach", "--held-out-seeds", "9:3"], "expected A < B"),
         (["--tasks", "reach", "--episodes", "0"], "--episodes must be >= 1"),
+        (["--tasks", "reach", "--action-noise", "1.5"], "--action-noise is a fraction of the per-step caps in [0, 1), got 1.5"),
         (["--tasks", "reach", "--output", "EXISTING"], "exists"),
         (["--tasks", "reach", "--output", "INSIDE_PACKAGE"], "overlaps the input"),
     ],
@@ -115,6 +116,36 @@ def test_bad_input_is_one_line(tmp_path, capsys, args, message):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and err.startswith("dexskills record: error:") and message in err, err
     assert not (tmp_path / "new").exists()
+
+
+def test_action_noise_spreads_the_start_and_labels_the_experts_own_action():
+    """DART: the grasp's start (reach and pre_grasp run at reset) moves with the noise, the object's
+    placement does not; each frame's action is the expert's own as the robot's safety would send it,
+    while the robot executed it with the flange perturbed (the fingertips never are)."""
+    from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
+
+    env = DexSkillsSimEnv("grasp", render_mode=None)
+    try:
+        env.reset(seed=3)
+        clean_flange, clean_object = env.flange_pos(), env.object_pose()
+        env.reset(seed=3, options={"action_noise": 0.0})
+        np.testing.assert_array_equal(env.flange_pos(), clean_flange)
+        env.reset(seed=3, options={"action_noise": 0.05})
+        assert 5e-4 < np.linalg.norm(env.flange_pos() - clean_flange) < 0.03
+        np.testing.assert_allclose(env.object_pose(), clean_object, atol=1e-4)
+        sent, step = [], env.step
+        env.step = lambda a: (out := step(a), sent.append(out[4]["sent_action"]))[0]
+        with recording.quiet_robot():
+            frames = recording.record_episode(env, "grasp", 3, action_noise=0.05)
+    finally:
+        env.close()
+    assert frames is not None  # the expert recovers
+    labels, sent = np.stack([f["action"] for f in frames]), np.stack(sent)
+    np.testing.assert_allclose(labels[:, 6:], sent[:, 6:], atol=1e-7)
+    spread = (sent[:, :3] - labels[:, :3]).std()
+    assert 0.5 * 0.05 * 0.02 < spread < 2 * 0.05 * 0.02, spread  # the noise: 5% of the 2 cm step cap
+    with pytest.raises(ValueError, match="action_noise is a fraction"):
+        DexSkillsSimEnv("reach", render_mode=None).reset(seed=0, options={"action_noise": -0.1})
 
 
 def test_push_builds_the_recording_card_and_fails_cleanly_offline(recorded):

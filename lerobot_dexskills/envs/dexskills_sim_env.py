@@ -16,6 +16,12 @@ recordings from the robot share one action path (safety, IK) and one observation
 
 The action is the robot's 18-d `[ΔEE, ΔFingertip]` in `ACTION_KEYS` order. Every
 `reset()` and `step()` reports `info["is_success"]`, and the episode terminates on success.
+
+`reset(options={"action_noise": f})` perturbs the experts a recording learns from (DART,
+Laskey et al. 2017): the experts that prepare the start run with Gaussian noise on the flange
+(std f x its per-step caps; fingertips unperturbed, a grasp must hold), so the start is
+spread as an imperfect previous skill spreads it, and `perturbed()` gives the recorder the
+same noise for the episode's own steps.
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ from lerobot_dexskills.sim.robot_description import EE_LINK
 from lerobot_dexskills.sim.scene import BOTTLE, N_SPHERES, OBJECTS
 
 ENV_STATE_DIM = 14  # object pose now (7), object pose at the episode's start (7)
+NOISE_STREAM = 0xDA27  # the action noise's seed is (reset seed, this): placements are the noise-free episode's
 TURN_STEPS = 20  # `move_hand(turned_from=...)`: the in-place wrist turn in this many IK targets
 
 
@@ -89,6 +96,7 @@ class DexSkillsSimEnv(gym.Env):
         limit = np.array([config.max_ee_step_m] * 3 + [config.max_ee_step_rad] * 3
                          + [config.max_fingertip_step_m] * 12, dtype=np.float32)  # fmt: skip
         self.action_space = gym.spaces.Box(-limit, limit, dtype=np.float32)
+        self._noise_std = np.zeros(len(ACTION_KEYS))  # set by reset(options={"action_noise": f})
 
     # --- simulator helpers the tasks use -------------------------------------------------
     def object_pos(self, name: str) -> np.ndarray:
@@ -172,9 +180,15 @@ class DexSkillsSimEnv(gym.Env):
             if done():
                 return step
             obs = self._observe()
-            action = controller.act(obs["agent_pos"], obs["environment_state"])
+            action = self.perturbed(controller.act(obs["agent_pos"], obs["environment_state"]))
             self.robot.send_action(dict(zip(ACTION_KEYS, action.tolist(), strict=True)))
         return max_steps
+
+    def perturbed(self, action: np.ndarray) -> np.ndarray:
+        """`action` plus this episode's action noise (module docstring); unchanged without it."""
+        if not self._noise_std.any():
+            return action
+        return action + self._noise_rng.normal(0.0, self._noise_std)
 
     # --- gymnasium API --------------------------------------------------------------------
     @property
@@ -214,6 +228,11 @@ class DexSkillsSimEnv(gym.Env):
         self.sim.reset()  # the home pose: reset(seed) depends on nothing that ran before
         self.robot.sync_targets()
         self.__dict__.pop("_start_pose", None)  # the experts run at reset see this episode's poses only
+        noise = float((options or {}).get("action_noise", 0.0))
+        if not 0.0 <= noise < 1.0:
+            raise ValueError(f"dexskills_sim reset: action_noise is a fraction of the per-step caps in [0, 1), got {noise}")
+        self._noise_std = noise * np.r_[self.action_space.high[:6], np.zeros(len(ACTION_KEYS) - 6)]
+        self._noise_rng = np.random.default_rng(None if seed is None else [seed, NOISE_STREAM])
         self._task.reset(self, self.np_random)  # may run an expert (targets then stay as it left them)
         mujoco.mj_forward(self.sim.model, self.sim.data)
         self._features.reset()

@@ -223,6 +223,13 @@ class UR5Allegro(Robot):
         self.backend.command(q_target)
         return dict(zip(ACTION_KEYS, delta.tolist(), strict=True))
 
+    def safe_action(self, action: dict[str, float]) -> dict[str, float]:
+        """The increment `send_action(action)` would apply now (capped, force-limited), without
+        sending it: what a recording labels a step with when it executes another action."""
+        self._require_connected()
+        delta = self._safe_increment(_action_vector(action))
+        return dict(zip(ACTION_KEYS, delta.tolist(), strict=True))
+
     def _safe_increment(self, delta: np.ndarray) -> np.ndarray:
         """Refuse non-finite actions, cap each increment, respect the fingertip-force limit."""
         c = self.config
