@@ -225,7 +225,9 @@ def test_resume_continues_step_optimizer_and_weights(sim, tmp_path, monkeypatch)
     state = checkpoint(out, 8).parent / "training_state"
     assert json.loads((state / "training_step.json").read_text())["step"] == 8
     adam = load_file(state / "optimizer_state.safetensors")
-    assert {float(v) for k, v in adam.items() if k.endswith("/step")} == {8.0}  # a fresh optimiser would say 2
+    # The segmenter's parameters learnt from batches 0 and 4, the bank's and heads' from all 8; a fresh
+    # optimiser would say 2 for those and nothing for the segmenter (batches 6 and 7 are not its).
+    assert {float(v) for k, v in adam.items() if k.endswith("/step")} == {2.0, 8.0}
     before, after = load_file(checkpoint(out, 6) / "model.safetensors"), load_file(checkpoint(out, 8) / "model.safetensors")
     assert int(before["train_step"]) == 6 and int(after["train_step"]) == 8
     moved = max(float((after[k].float() - before[k].float()).abs().max()) for k in before if before[k].is_floating_point())

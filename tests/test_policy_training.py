@@ -33,7 +33,8 @@ def train(cmd: str, output: Path, *extra: str, steps: int = 6) -> str:
 def trained(converted, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("train") / "run"
     log = train("lerobot-train", out, "--policy.type=dexskills", "--policy.device=cpu", "--dataset.repo_id=local/dexskills_primitives",
-                f"--dataset.root={converted.output / 'primitives'}", *TINY)
+                f"--dataset.root={converted.output / 'primitives'}", *TINY,
+                "--policy.segmenter_update_every=1")  # every batch logs the segmenter's losses, which these tests read
     assert "classification_loss" in log and "skill_bank_loss" in log  # labels reached forward
     return out
 

@@ -67,11 +67,11 @@ def test_interrupt_keeps_completed_demonstrations_or_nothing(tmp_path, monkeypat
     """Ctrl-C during attempt `after`: the completed demonstrations are published, or nothing."""
     real, calls = recording.record_episode, []
 
-    def interrupted(env, task, seed):
+    def interrupted(env, task, seed, *a):
         calls.append(seed)
         if len(calls) > after:
             raise KeyboardInterrupt
-        return real(env, task, seed)
+        return real(env, task, seed, *a)
 
     monkeypatch.setattr(recording, "record_episode", interrupted)
     out = tmp_path / "out"
