@@ -145,7 +145,7 @@ def record_episode(env: DexSkillsSimEnv, task: str, seed: int, action_noise: flo
     if env.task != task:
         raise ValueError(f"record_episode: the env runs {env.task!r}, not {task!r}")
     obs, info = env.reset(seed=seed, options={"action_noise": action_noise})
-    if not env._task.prepared:  # the skills run at reset missed a goal: not the start this task demonstrates
+    if not env._task.prepared or info["is_success"]:  # a goal missed at reset, or (perturbed) already met: no start
         return None
     controller = env._task.expert()  # the chain of the task's skill experts (one for a primitive task)
     frames = []
