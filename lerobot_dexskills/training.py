@@ -77,10 +77,17 @@ class InMemoryDataset(torch.utils.data.Dataset):
         return len(self.dataset)
 
     def __getitem__(self, idx: int) -> dict[str, Any]:
-        item = {k: (col[self.query[k][idx]] if k in self.query else col[idx]) for k, col in self.columns.items()}
-        item.update({k: pad[idx] for k, pad in self.padding.items()})
-        item["task"] = self.tasks[int(item["task_index"])]
-        return item
+        return self.__getitems__([idx])[0]
+
+    def __getitems__(self, indices: list[int]) -> list[dict[str, Any]]:
+        """The items at `indices`, as torch's DataLoader asks for a batch: one gather per column
+        for the whole batch instead of one per item and column."""
+        at = torch.as_tensor(indices, dtype=torch.long)
+        columns = {k: (col[self.query[k][at]] if k in self.query else col[at]) for k, col in self.columns.items()}
+        columns.update({k: pad[at] for k, pad in self.padding.items()})
+        rows = {k: v.unbind(0) for k, v in columns.items()}
+        tasks = [self.tasks[t] for t in columns["task_index"].tolist()]
+        return [{**{k: r[i] for k, r in rows.items()}, "task": tasks[i]} for i in range(len(indices))]
 
     def __getattr__(self, name: str) -> Any:  # meta, episodes, num_frames, ... of the wrapped dataset
         if name == "dataset":

@@ -240,8 +240,9 @@ def test_in_memory_items_equal_lerobots_over_every_episode_boundary(sim):
     ds = LeRobotDataset(REPO_ID, root=sim, delta_timestamps=resolve_delta_timestamps(cfg, meta))
     fast = InMemoryDataset(ds)
     assert len(fast) == len(ds) == ds.num_frames
+    batch = fast.__getitems__(list(range(len(ds)))[::-1])[::-1]  # what the DataLoader asks for, one call
     for i in range(len(ds)):  # every frame: each episode's first and last frames are padded windows
-        want, got = ds[i], fast[i]
+        want, got = ds[i], batch[i]
         assert set(got) == set(want), i
         for k, v in want.items():
             if isinstance(v, torch.Tensor):
