@@ -9,6 +9,7 @@ import pytest
 
 from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
 from lerobot_dexskills.envs.tasks import TASKS
+from lerobot_dexskills.layout import STATE_CONTACT
 from lerobot_dexskills.recording import task_groups
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS
 from lerobot_dexskills.sim.scene import ARM_COLLISION_LINKS, BOTTLE, N_SPHERES, build_model
@@ -154,18 +155,23 @@ def test_arm_driven_into_the_table_stays_above_it(collide):
         assert lowest < -0.05
 
 
-def test_push_force_limit_holds_pressing_into_the_sponge():
-    env = DexSkillsSimEnv("wipe_forth", render_mode=None)
+@pytest.mark.parametrize("task", ["wipe_forth", "wipe_back_in_task_b_step2"])  # the soft sponge, the rigid package
+def test_push_force_limit_holds_pressing_into_the_object(task):
+    env = DexSkillsSimEnv(task, render_mode=None)
     obs, _ = env.reset(seed=0)
     limit = env.robot.config.max_push_force_n
     down = np.zeros(len(ACTION_KEYS))
-    down[2] = -0.005  # 5 mm per step into the sponge and the table under it: 2.5x the expert's press
-    net = []
+    down[2] = -0.005  # 5 mm per step into the object and the table under it: 2.5x the expert's press
+    net, touching = [], []
     for _ in range(40):
-        env.step(down)
+        obs, *_ = env.step(down)
         reading = env.sim.read()
         net.append(np.linalg.norm(reading.fingertip_force, axis=1).sum())
+        touching.append(int(obs["agent_pos"][STATE_CONTACT].sum()))
     assert max(net[-25:]) < 2.0 * limit and np.mean(net[-25:]) < 1.3 * limit
+    # The admittance settles instead of cycling: against a stiff contact too much compliance
+    # backed the hand off the object every few steps.
+    assert min(touching[-25:]) >= 2 and min(net[-25:]) > 0.3 * limit
     assert env._task.current.tilt(env) < np.deg2rad(5)
     table = env.sim.model.geom("table").id
     depth = [-c.dist for c in env.sim.data.contact if table in (c.geom1, c.geom2)]

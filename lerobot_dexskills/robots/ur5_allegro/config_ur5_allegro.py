@@ -54,14 +54,16 @@ class UR5AllegroConfig(RobotConfig):
     # Arm compliance to the net fingertip force (N, the vector sum over the four fingertips,
     # i.e. what the arm pushes through the hand): above `push_onset_n` the flange moves into
     # the contact at most `push_compliance_m_per_n` x (`max_push_force_n` - force) per step,
-    # backing off above the limit. With these values the scripted wipe (pressing 2 mm per
-    # step) gives tactile norms of 0.70-0.75 per fingertip in contact (the release's Wipe
-    # Forth: 0.71-0.89) and 0.51 over all frames and fingertips (the release's wipes: 0.51
-    # and 0.60). The onset lies above the heaviest object's weight (the 220 g bottle: 2.2 N),
-    # so carrying is never slowed.
+    # backing off above the limit. The onset lies above the heaviest object's weight (the
+    # 220 g bottle: 2.2 N), so carrying is never slowed. The compliance is a discrete
+    # admittance gain: with a contact of stiffness K (N/m) it settles only while
+    # compliance x K < 2 (monotonically below 1). The straight fingers on the rigid package
+    # measured 4-6 N/mm, where 1 mm/N backed the hand off the object every 4 steps (5 -> 22 N
+    # -> no contact) and the wipe slid over it; 0.3 mm/N holds it pressed (on held-out seeds
+    # 20000-20019, the package wipe 0/20 -> 18/20; 0.2 mm/N 14/20, 0.5 mm/N 15/20).
     max_push_force_n: float = 14.0
     push_onset_n: float = 3.0
-    push_compliance_m_per_n: float = 0.001
+    push_compliance_m_per_n: float = 0.0003
     # Force (N) mapped to tactile norm 1; the release's scale is [0.0293, 1].
     tactile_saturation_n: float = 5.0
     # Cutoff (Hz) of the first-order low-pass filter on the tactile force norm.
