@@ -242,7 +242,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
             stats["reconstruction_loss"] = mse.item()
         stats["classification_loss"] = ce.item()
         stats["segmenter_accuracy"] = (logits[labelled].argmax(-1) == labels[labelled]).float().mean().item() if labelled.any() else math.nan
-        stats["segmenter_loss"] = float(seg_loss)
+        stats["segmenter_loss"] = torch.as_tensor(seg_loss).item()
         return seg_loss
 
     def _augment(self, x: Tensor, target: Tensor) -> tuple[Tensor, Tensor]:
