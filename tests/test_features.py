@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 from scipy.spatial.transform import Rotation
 
-from conversions.release import default_release_dir
 from lerobot_dexskills.features import (
     HapticFeatureExtractor, RawSignals, canonical_ee_rotvec, canonical_fingertip_quaternions, compute_features,
     fingertip_references, raw_from_release,
@@ -17,8 +17,6 @@ from lerobot_dexskills.layout import (
     FEAT_EE_ANGVEL, FEAT_EE_DIR, FEAT_EE_VEL, FEAT_FINGERTIP_POSE, FEAT_FINGERTIP_VEL, FEAT_POS_LOGCOV, FEAT_UNUSED,
     FEAT_VEL_LOGCOV, FEATURE_DIM, STATE_DIM, STATE_TACTILE_NORM,
 )
-
-DATA = default_release_dir()
 
 
 def synthetic(T: int = 40, seed: int = 0) -> RawSignals:
@@ -160,14 +158,10 @@ def test_bad_convention() -> None:
         compute_features(synthetic(), "si")  # type: ignore[arg-type]
 
 
-NO_DATA = f"release data not found at {DATA} (set DEXSKILLS_DATA)"
-
-
-@pytest.mark.skipif(not (DATA / "LH_dataset").is_dir(), reason=NO_DATA)
-def test_release_long_horizon_matches() -> None:
+def test_release_long_horizon_matches(release: Path) -> None:
     """Over every LH recording (samples with full history): dims 0-8 and 12-70 and the
     state reproduce exactly; EE angular velocity only approximately (undocumented)."""
-    for path in sorted((DATA / "LH_dataset").glob("data_*.pt")):
+    for path in sorted((release / "LH_dataset").glob("data_*.pt")):
         d = torch.load(path, weights_only=True)
         state = d["state_input"][:, :STATE_DIM].numpy()
         feat = d["feature_input"][:, :FEATURE_DIM].numpy()
@@ -182,11 +176,10 @@ def test_release_long_horizon_matches() -> None:
         assert start_err.max() < 0.03  # padded start: the recordings start (nearly) at rest
 
 
-@pytest.mark.skipif(not (DATA / "dataset").is_dir(), reason=NO_DATA)
-def test_release_primitive_windows_match() -> None:
+def test_release_primitive_windows_match(release: Path) -> None:
     """A window and its target hold samples t+2 and t-4: the lag-6 velocities of the target
     frame 0 reproduce exactly (first file, 256 windows)."""
-    d = torch.load(DATA / "dataset" / "data_0.pt", weights_only=True)
+    d = torch.load(release / "dataset" / "data_0.pt", weights_only=True)
     s_in, s_out = d["state_input"].numpy(), d["state_output"].numpy()
     f_in, f_out = d["feature_input"].numpy(), d["feature_output"].numpy()
     for w in range(len(s_in)):

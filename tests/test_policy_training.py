@@ -1,4 +1,5 @@
-"""The real LeRobot training loop on the converted release, tiny budgets: fresh, fine-tune, resume;
+"""The real LeRobot training loop on the converted release (a synthetic one in its layout where the
+release is missing: `any_converted`), tiny budgets: fresh, fine-tune, resume;
 checkpoints are LeRobot's; segment and evaluate write what they promise. (Reloaded outputs against
 the trained policy's, and step / optimiser / weights continuing on resume: `test_policy_sim.py`.)"""
 
@@ -30,16 +31,16 @@ def train(cmd: str, output: Path, *extra: str, steps: int = 6) -> str:
 
 
 @pytest.fixture(scope="module")
-def trained(converted, tmp_path_factory) -> Path:
+def trained(any_converted, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("train") / "run"
     log = train("lerobot-train", out, "--policy.type=dexskills", "--policy.device=cpu", "--dataset.repo_id=local/dexskills_primitives",
-                f"--dataset.root={converted.output / 'primitives'}", *TINY,
+                f"--dataset.root={any_converted.output / 'primitives'}", *TINY,
                 "--policy.segmenter_update_every=1")  # every batch logs the segmenter's losses, which these tests read
     assert "classification_loss" in log and "skill_bank_loss" in log  # labels reached forward
     return out
 
 
-def test_checkpoint_is_lerobots(trained, converted):
+def test_checkpoint_is_lerobots(trained, any_converted):
     ckpt = trained / "checkpoints" / "last" / "pretrained_model"
     for name in ("config.json", "model.safetensors", "policy_preprocessor.json", "policy_postprocessor.json", "train_config.json"):
         assert (ckpt / name).is_file(), name
@@ -52,17 +53,17 @@ def test_checkpoint_is_lerobots(trained, converted):
 
     from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy
 
-    root = converted.output / "primitives"
+    root = any_converted.output / "primitives"
     fabricated = DexSkillsPolicy(policy.config, dataset_meta=LeRobotDatasetMetadata("local/dexskills_primitives", root=root)).fabricated_index
     frames = pd.concat([pd.read_parquet(f) for f in sorted((root / "data").glob("*/*.parquet"))])
     edge = sum(int(pd.Series(v).iloc[0]) == -1 for v in frames["release.sample_index"])
     assert len(fabricated) == edge > 0  # the converter's rebuilt edge frames: left out of the bank's loss
 
 
-def test_fine_tune_and_resume_from_a_checkpoint(trained, converted, tmp_path):
+def test_fine_tune_and_resume_from_a_checkpoint(trained, any_converted, tmp_path):
     ckpt = trained / "checkpoints" / "last" / "pretrained_model"
     log = train("dexskills", tmp_path / "finetune", f"--policy.path={ckpt}", "--dataset.repo_id=local/dexskills_primitives",
-                f"--dataset.root={converted.output / 'primitives'}", steps=2)
+                f"--dataset.root={any_converted.output / 'primitives'}", steps=2)
     assert "classification_loss" in log
     resumed = train("lerobot-train", trained, "--resume=true", f"--config_path={ckpt / 'train_config.json'}", steps=8)
     assert "classification_loss" in resumed
@@ -70,21 +71,21 @@ def test_fine_tune_and_resume_from_a_checkpoint(trained, converted, tmp_path):
     assert int(policy.train_step) == 8  # the stage counter survives checkpoints
 
 
-def test_training_on_an_unlabelled_dataset_fails_clearly(converted, tmp_path):
+def test_training_on_an_unlabelled_dataset_fails_clearly(any_converted, tmp_path):
     args = [str(BIN / "lerobot-train"), "--policy.type=dexskills", "--policy.device=cpu", "--dataset.repo_id=local/dexskills_long_horizon",
-            f"--dataset.root={converted.output / 'long_horizon'}", f"--output_dir={tmp_path / 'x'}", "--steps=2", "--batch_size=8",
+            f"--dataset.root={any_converted.output / 'long_horizon'}", f"--output_dir={tmp_path / 'x'}", "--steps=2", "--batch_size=8",
             "--num_workers=0", "--wandb.enable=false", "--policy.push_to_hub=false", *TINY]
     run = subprocess.run(args, capture_output=True, text=True, timeout=600, env={**os.environ, "HF_HUB_OFFLINE": "1"})
     assert run.returncode != 0 and "each frame's task must be a skill name" in run.stderr
 
 
-def test_segment_and_evaluate_write_predictions_pictures_and_metrics(trained, converted, tmp_path, capsys):
+def test_segment_and_evaluate_write_predictions_pictures_and_metrics(trained, any_converted, tmp_path, capsys):
     ckpt = trained / "checkpoints" / "last" / "pretrained_model"
-    lh = converted.output / "long_horizon"
+    lh = any_converted.output / "long_horizon"
     assert main(["segment", "--policy", str(ckpt), "--dataset", str(lh), "--episodes", "LH_4,LH_9", "--output", str(tmp_path / "seg")]) == 0
     df = pd.read_parquet(tmp_path / "seg" / "predictions.parquet")
     assert list(df.columns) == ["episode", "episode_index", "frame_index", "skill_true", "skill_pred", "prob"]
-    assert set(df["episode"]) == {"LH_4", "LH_9"} and len(df) == 378 + 221
+    assert set(df["episode"]) == {"LH_4", "LH_9"} and len(df) == sum(any_converted.recordings[k]["frames"] for k in ("LH_4", "LH_9"))
     assert len(df["prob"].iloc[0]) == 20 and abs(sum(df["prob"].iloc[0]) - 1) < 1e-4
     assert (df["skill_true"] >= -1).all() and df["skill_pred"].between(0, 19).all()
     for name in ("timeline_LH_4.png", "timeline_LH_9.png", "confusion_matrix.png", "tsne.png"):
@@ -93,7 +94,7 @@ def test_segment_and_evaluate_write_predictions_pictures_and_metrics(trained, co
     assert main(["evaluate", "--policy", str(ckpt), "--dataset", str(lh), "--output", str(tmp_path / "ev")]) == 0
     metrics = json.loads((tmp_path / "ev" / "metrics.json").read_text())
     keys = set(METRIC_KEYS)
-    assert set(metrics["pooled"]) == keys and set(metrics["per_episode"]) == set(converted.recordings)
+    assert set(metrics["pooled"]) == keys and set(metrics["per_episode"]) == set(any_converted.recordings)
     assert all(0 <= metrics["pooled"][k] <= 1 for k in keys - {"edit", "edit_all_frames"})
     assert all(0 <= metrics["pooled"][k] <= 100 for k in ("edit", "edit_all_frames"))
 
@@ -140,18 +141,18 @@ def test_policy_card_and_offline_push(trained, monkeypatch, capsys):
     assert sorted(p.name for p in ckpt.iterdir()) == before
 
 
-def test_reproduce_table_quick(converted, tmp_path):
+def test_reproduce_table_quick(any_converted, tmp_path):
     script = Path(__file__).resolve().parents[1] / "examples" / "reproduce_table.py"
-    run = subprocess.run([sys.executable, str(script), "--primitives", str(converted.output / "primitives"),
-                          "--long-horizon", str(converted.output / "long_horizon"), "--output", str(tmp_path),
+    run = subprocess.run([sys.executable, str(script), "--primitives", str(any_converted.output / "primitives"),
+                          "--long-horizon", str(any_converted.output / "long_horizon"), "--output", str(tmp_path),
                           "--methods", "feature_encoder,raw_haptic", "--quick"],
                          capture_output=True, text=True, timeout=900, env={**os.environ, "HF_HUB_OFFLINE": "1", "OMP_NUM_THREADS": "1"})
     assert run.returncode == 0, run.stderr[-3000:]
     for method in ("feature_encoder", "raw_haptic"):
         assert (tmp_path / method / "pretrained_model" / "model.safetensors").is_file()
         metrics = json.loads((tmp_path / method / "metrics.json").read_text())
-        assert set(metrics["per_episode"]) == set(converted.recordings) and metrics["pooled_test_recordings"]
-        assert len(pd.read_parquet(tmp_path / method / "predictions.parquet")) == 3490
+        assert set(metrics["per_episode"]) == set(any_converted.recordings) and metrics["pooled_test_recordings"]
+        assert len(pd.read_parquet(tmp_path / method / "predictions.parquet")) == sum(r["frames"] for r in any_converted.recordings.values())
     from lerobot_dexskills.evaluation.paper import TABLE_III
 
     table = (tmp_path / "table.md").read_text()
