@@ -91,6 +91,29 @@ def test_pretrained_ae_stages_train_disjoint_parts():
     assert any(p.grad is not None for p in policy.segmenter.label_decoder_parameters())
 
 
+def test_pretrained_ae_stages_each_get_their_own_schedule_and_it_survives_a_train_config():
+    import draccus
+    from lerobot.configs.train import TrainPipelineConfig
+
+    cfg = DexSkillsConfig(device="cpu", variant="pretrained_ae", pretrain_steps=100, scheduler_decay_steps=300, scheduler_warmup_steps=10)
+    schedule = cfg.get_scheduler_preset()
+    opt = torch.optim.AdamW([torch.nn.Parameter(torch.zeros(1))], lr=cfg.optimizer_lr)
+    scheduler, lrs = schedule.build(opt, 300), []
+    for _ in range(300):
+        lrs.append(opt.param_groups[0]["lr"] / cfg.optimizer_lr)
+        opt.step()
+        scheduler.step()
+    assert lrs[99] < 0.01 and lrs[100] < 0.1 and lrs[110] > 0.99  # decayed, then warmed up again for the label decoder
+    alone = DexSkillsConfig(device="cpu", scheduler_decay_steps=200, scheduler_warmup_steps=10).get_scheduler_preset()
+    assert alone.type == "cosine_decay_with_warmup"
+    lr_alone = alone.build(torch.optim.AdamW([torch.nn.Parameter(torch.zeros(1))], lr=cfg.optimizer_lr), 200).lr_lambdas[0]
+    assert lrs[100:] == pytest.approx([lr_alone(step) for step in range(200)])  # stage 2 is a run of its own
+    # what `--resume` reads back from train_config.json
+    encoded = draccus.encode(TrainPipelineConfig(dataset=None, policy=cfg, scheduler=schedule))["scheduler"]
+    assert encoded["type"] == "dexskills_two_stage"
+    assert draccus.decode(TrainPipelineConfig.__dataclass_fields__["scheduler"].type, encoded) == schedule
+
+
 def test_the_segmenter_learns_from_one_batch_in_k_the_bank_from_every_one():
     policy = DexSkillsPolicy(tiny_config(segmenter_update_every=3))
     batch = train_batch(tasks=["reach", "grasp"] * 4)

@@ -7,7 +7,9 @@ from dataclasses import dataclass, field
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import NormalizationMode
 from lerobot.optim.optimizers import AdamWConfig
-from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig
+from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig, LRSchedulerConfig
+from torch.optim import Optimizer
+from torch.optim.lr_scheduler import LambdaLR
 
 from lerobot_dexskills.layout import FEATURE_DIM, FEATURE_LAYOUT_VERSION, FPS, STATE_DIM
 from lerobot_dexskills.skills import parse_skill_sequence
@@ -334,13 +336,16 @@ class DexSkillsConfig(PreTrainedConfig):
     def get_optimizer_preset(self) -> AdamWConfig:
         return AdamWConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay, grad_clip_norm=self.optimizer_grad_clip_norm)
 
-    def get_scheduler_preset(self) -> CosineDecayWithWarmupSchedulerConfig:
-        return CosineDecayWithWarmupSchedulerConfig(
+    def get_scheduler_preset(self) -> LRSchedulerConfig:
+        schedule = CosineDecayWithWarmupSchedulerConfig(
             peak_lr=self.optimizer_lr,
             decay_lr=self.scheduler_decay_lr,
             num_warmup_steps=self.scheduler_warmup_steps,
             num_decay_steps=self.scheduler_decay_steps,
         )
+        if self.variant == "pretrained_ae":
+            return TwoStageCosineSchedulerConfig(**vars(schedule), stage_steps=self.pretrain_steps)
+        return schedule
 
     def validate_features(self) -> None:
         self.input_features.pop(SKILLS_DONE, None)  # an oracle signal (see the class docstring)
@@ -360,3 +365,23 @@ class DexSkillsConfig(PreTrainedConfig):
         if ENV_STATE in self.bank_keys and self.skill_bank_env_state_dims is not None and env.shape[0] < self.skill_bank_env_state_dims:
             raise ValueError(f"skill_bank_env_state_dims={self.skill_bank_env_state_dims} but {ENV_STATE} has {env.shape[0]} dims; "
                              "set it to at most that, or None (all)")
+
+
+@LRSchedulerConfig.register_subclass("dexskills_two_stage")
+@dataclass
+class TwoStageCosineSchedulerConfig(CosineDecayWithWarmupSchedulerConfig):
+    """`pretrained_ae`'s schedule: LeRobot's cosine decay with warm-up over the autoencoder's
+    `stage_steps`, then again from the peak over the rest of `num_decay_steps` for the label
+    decoder, as if each stage were its own run (one cosine over both would leave the label decoder
+    only the decayed tail). A run shorter than `num_decay_steps` shortens the second stage."""
+
+    stage_steps: int = 0
+
+    def build(self, optimizer: Optimizer, num_training_steps: int) -> LambdaLR:
+        def stage(decay_steps: int, run_steps: int):
+            cosine = CosineDecayWithWarmupSchedulerConfig(self.num_warmup_steps, max(decay_steps, 1), self.peak_lr, self.decay_lr)
+            return cosine.build(optimizer, max(run_steps, 1)).lr_lambdas[0]
+
+        first = stage(self.stage_steps, self.stage_steps)
+        second = stage(self.num_decay_steps - self.stage_steps, num_training_steps - self.stage_steps)
+        return LambdaLR(optimizer, lambda step: first(step) if step < self.stage_steps else second(step - self.stage_steps))
