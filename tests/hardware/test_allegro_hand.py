@@ -102,7 +102,9 @@ def bus_hand(hand_limits, request):
     sim.close()
 
 
-def wait_for(condition, timeout=1.0):
+def wait_for(condition, timeout=10.0):
+    """Poll `condition` until true; the timeout guards against a hang, it is no speed check (a loaded
+    machine starves the fakes' threads: 1 s failed beside a training run)."""
     deadline = time.monotonic() + timeout
     while not condition() and time.monotonic() < deadline:
         time.sleep(0.005)
@@ -133,7 +135,7 @@ def test_bus_faults_turn_the_torque_off(bus_hand, fault, message):
     if fault == "status":
         hand._send(codec.CMD_INFO, remote=True)  # the driver polls info; here once
     with pytest.raises(HardwareFault, match=message):
-        assert wait_for(lambda: hand.read() is None, timeout=2.0)
+        assert wait_for(lambda: hand.read() is None, timeout=10.0)
     assert wait_for(lambda: not sim.servo_on) and np.all(sim.pwm == 0)
 
 

@@ -32,7 +32,9 @@ def make_arm(ur, **kwargs):
     return arm, controls
 
 
-def wait_for(condition, timeout=2.0):
+def wait_for(condition, timeout=10.0):
+    """Poll `condition` until true; the timeout guards against a hang, it is no speed check (a loaded
+    machine starves the fakes' threads: 1 s failed beside a training run)."""
     deadline = time.monotonic() + timeout
     while not condition() and time.monotonic() < deadline:
         time.sleep(0.005)
