@@ -8,7 +8,6 @@ import numpy as np
 import pytest
 
 from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
-from lerobot_dexskills.envs.tasks import TASKS
 from lerobot_dexskills.layout import STATE_CONTACT
 from lerobot_dexskills.recording import task_groups
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS
@@ -40,15 +39,7 @@ def quiet_safety_log():
     logging.disable(logging.NOTSET)
 
 
-# Known expert failures, measured (bench_sim_skills): recordings discard the failed attempts.
-# Wiping back across the stiff package tips it (task B, issue 12): 1 of 5 seeds succeeds, and
-# so do the starts that run it first.
-KNOWN_FAILURES = {t: "task B's wipe back tips the package (issue 12)" for t in task_groups()["skills"]
-                  if TASKS[t].object_name == "package" and "wipe_back" in [*TASKS[t].prep, *TASKS[t].skills]}
-
-
-@pytest.mark.parametrize("task", [pytest.param(t, marks=pytest.mark.xfail(reason=KNOWN_FAILURES[t])) if t in KNOWN_FAILURES else t
-                                  for t in task_groups()["skills"]])  # long-horizon tasks: tests/test_sim_chains.py
+@pytest.mark.parametrize("task", task_groups()["skills"])  # long-horizon tasks: tests/test_sim_chains.py
 def test_expert_succeeds_on_fresh_envs_and_doing_nothing_fails(task):
     for seed in (0, 1, 2):
         env = DexSkillsSimEnv(task, render_mode=None)
