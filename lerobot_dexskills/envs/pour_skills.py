@@ -25,7 +25,7 @@ def spheres_in_bowl(env: DexSkillsSimEnv) -> int:
 class Pour(SimSkill):
     """At least half of the spheres inside the bowl, the container held by 3 fingertips."""
 
-    name, object_name, after, steps = "pour", BOTTLE.name, "lift_with_grasp", 94
+    name, object_name, after, steps = "pour", BOTTLE.name, "lift_with_grasp", 162
     objects = (BOTTLE.name,)  # the spheres fill the bottle only: task P (the package) does not exist yet
 
     def met(self, env: DexSkillsSimEnv) -> bool:
