@@ -55,12 +55,14 @@ class UR5AllegroConfig(RobotConfig):
     # i.e. what the arm pushes through the hand): above `push_onset_n` the flange moves into
     # the contact at most `push_compliance_m_per_n` x (`max_push_force_n` - force) per step,
     # backing off above the limit. The onset lies above the heaviest object's weight (the
-    # 220 g bottle: 2.2 N), so carrying is never slowed. The compliance is a discrete
+    # 220 g bottle: 2.2 N), so a weight alone never slows a carry (a side-held bottle still
+    # reads 7 N: the palm's push is not sensed, README "The simulated robot"). The compliance is a discrete
     # admittance gain: with a contact of stiffness K (N/m) it settles only while
     # compliance x K < 2 (monotonically below 1). The straight fingers on the rigid package
     # measured 4-6 N/mm, where 1 mm/N backed the hand off the object every 4 steps (5 -> 22 N
-    # -> no contact) and the wipe slid over it; 0.3 mm/N holds it pressed (on held-out seeds
-    # 20000-20019, the package wipe 0/20 -> 18/20; 0.2 mm/N 14/20, 0.5 mm/N 15/20).
+    # -> no contact) and the wipe slid over it; 0.3 mm/N holds it pressed (chosen on seeds
+    # 20000-20019, which recordings and benchmarks do not use: the package wipe 0/20 -> 18/20;
+    # 0.2 mm/N 14/20, 0.5 mm/N 15/20).
     max_push_force_n: float = 14.0
     push_onset_n: float = 3.0
     push_compliance_m_per_n: float = 0.0003
