@@ -9,7 +9,11 @@
    the bank sees how to recover from the drift its own skills leave, at each start and within
    the skill.
 2. `dexskills train` (LeRobot's training loop) on it: the segmenter as for the release, the skill
-   bank acting with the robot's 18-d action: DIR/train/checkpoints/last/pretrained_model.
+   bank acting with the robot's 18-d action: DIR/train/checkpoints/last/pretrained_model. Then
+   `dexskills tune-termination`: the bank runs every primitive task (seeds from TUNE_SEED) and the
+   termination heads are refit on its own executions, where its goals come later than the
+   expert's: DIR/tuned, the checkpoint every later step uses (its report: held-out rollouts
+   before and after, in results.json under "termination_tuning").
 3. The offline decoder (`paper` smoothing or `semi_markov`) is chosen on development
    demonstrations of the long-horizon tasks (seeds from DEV_SEED, never evaluated on; higher
    accuracy, then mean IoU: DIR/segmentation_dev/<decoder>). Then one demonstration of each
@@ -49,9 +53,11 @@ from lerobot_dexskills.evaluation.sim_eval import evaluate_in_sim
 from lerobot_dexskills.recording import record, record_episode, resolve_tasks, task_groups
 from lerobot_dexskills.segmentation import load_policy, plan_from_labels, plan_min_frames
 from lerobot_dexskills.skills import SKILLS
+from lerobot_dexskills.termination_tuning import REPORT as TUNING_REPORT
 from lerobot_dexskills.training import recommended_train_args
 
 TRAIN_SEED = 0  # recording seeds of the primitives: TRAIN_SEED .. TRAIN_SEED + N - 1
+TUNE_SEED = 50_000  # the bank's own rollouts of the primitives that refit the termination heads
 DEMO_SEED = 100_000  # the one demonstration per long-horizon task: the first success of seeds from here
 DEMO_ATTEMPTS = 3
 DEV_SEED = 150_000  # development demonstrations that choose the offline decoder
@@ -155,11 +161,13 @@ def main() -> None:
     n_demos = args.episodes or (10 if args.quick else 20)
     n_eval = args.eval_episodes or (3 if args.quick else 20)
     epochs = args.epochs or (8 if args.quick else 30)
+    n_tune = 3 if args.quick else 10
     eval_seeds = range(args.eval_seed_start, args.eval_seed_start + n_eval)
     batch = args.batch_size or n_eval
     held_out = range(min(DEMO_SEED, eval_seeds.start), max(DEMO_SEED + 1, eval_seeds.stop))
-    if eval_seeds.start < TRAIN_SEED + n_demos:
-        raise SystemExit(f"--eval-seed-start {eval_seeds.start} overlaps the recording seeds {TRAIN_SEED}..{TRAIN_SEED + n_demos - 1}")
+    for name, used in (("recording", range(TRAIN_SEED, TRAIN_SEED + n_demos)), ("tuning", range(TUNE_SEED, TUNE_SEED + n_tune))):
+        if max(used.start, eval_seeds.start) < min(used.stop, eval_seeds.stop):
+            raise SystemExit(f"--eval-seed-start {eval_seeds.start}: evaluation seeds overlap the {name} seeds {used.start}..{used.stop - 1}")
     skills, long_horizon = task_groups()["skills"], task_groups()["long_horizon"]
     timings = {}
 
@@ -174,11 +182,18 @@ def main() -> None:
     step("train", *recommended_train_args(primitives, train_dir, num_frames=result.frames, epochs=epochs,
                                           extra=("--dataset.repo_id=local/dexskills_sim",)))
     timings["train"] = time.perf_counter() - t
-    ckpt = train_dir / "checkpoints" / "last" / "pretrained_model"
+    t = time.perf_counter()
+    ckpt = out / "tuned"
+    step("tune-termination", "--policy", str(train_dir / "checkpoints" / "last" / "pretrained_model"), "--output", str(ckpt),
+         "--episodes", str(n_tune), "--seed", str(TUNE_SEED), "--held-out-seeds", f"{held_out.start}:{held_out.stop}",
+         "--batch-size", str(n_tune), "--overwrite")
+    timings["tune termination"] = time.perf_counter() - t
 
     results: dict = {"methods": {}, "per_skill": {}, "segmentation": None, "seeds": {
-        "train": [TRAIN_SEED, TRAIN_SEED + n_demos], "demonstration": DEMO_SEED, "eval": [eval_seeds.start, eval_seeds.stop]},
-        "primitives": {"action_noise": args.action_noise, "recorded": result.counts}}
+        "train": [TRAIN_SEED, TRAIN_SEED + n_demos], "termination_tuning": [TUNE_SEED, TUNE_SEED + n_tune],
+        "demonstration": DEMO_SEED, "eval": [eval_seeds.start, eval_seeds.stop]},
+        "primitives": {"action_noise": args.action_noise, "recorded": result.counts},
+        "termination_tuning": json.loads((ckpt / TUNING_REPORT).read_text())}
     if long_horizon:
         t = time.perf_counter()
         dev, demos = out / "sim" / "development", out / "sim" / "demonstrations"

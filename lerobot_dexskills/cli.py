@@ -109,6 +109,22 @@ def _annotate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _tune_termination(args: argparse.Namespace) -> int:
+    from lerobot_dexskills.recording import parse_seed_range, resolve_tasks
+    from lerobot_dexskills.termination_tuning import tune_termination
+
+    result = tune_termination(args.policy, args.output, tasks=resolve_tasks(args.tasks), n_episodes=args.episodes,
+                              start_seed=args.seed, held_out=parse_seed_range(args.held_out_seeds) if args.held_out_seeds else None,
+                              batch_size=args.batch_size, steps=args.steps, overwrite=args.overwrite)
+    before, after = result.report["before"]["held_out"], result.report["after"]["held_out"]
+    print(f"bank success over {len(result.bank_success)} primitive tasks: {sum(result.bank_success.values()) / len(result.bank_success):.2f}")
+    for name, s in (("before", before), ("after", after)):
+        print(f"held-out rollouts {name}: loss {s['loss']:.4f}, the head ends {s['ends_early']:.0%} of {s['episodes']} "
+              f"skills early, |end - goal| {s['mean_abs_error_frames']:.1f} frames")
+    print(f"-> {result.output}")
+    return 0
+
+
 def _ur_recover(args: argparse.Namespace) -> int:
     from lerobot_dexskills.robots.ur5_allegro.hardware.arm_rtde import ur_rtde_factories
     from lerobot_dexskills.robots.ur5_allegro.hardware.recover import recover
@@ -194,6 +210,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output", required=True, help="the annotated copy's folder (must not exist, or --overwrite)")
     p.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it is a previous output")
     p.set_defaults(func=_annotate)
+
+    p = sub.add_parser("tune-termination", help="refit a policy's termination heads on its own skill executions in the simulator",
+                       description="Run the policy's skill bank on primitive dexskills_sim tasks (attempt k on reset(seed=S+k)), "
+                       "keep its inputs and when each goal was met, and write at OUTPUT a copy of the checkpoint whose "
+                       "termination heads are fine-tuned on them (report: OUTPUT/termination_tuning.json).")
+    p.add_argument("--policy", required=True, help="a saved dexskills policy trained on dexskills_sim primitives")
+    p.add_argument("--output", required=True, help="the tuned checkpoint's folder (must not exist, or --overwrite)")
+    p.add_argument("--tasks", default="skills", help="primitive tasks to run (default: skills, every one)")
+    p.add_argument("--episodes", type=int, default=10, help="attempts per task (N, default 10)")
+    p.add_argument("--seed", type=int, required=True, help="seed of attempt 0 (S); keep them apart from evaluation seeds")
+    p.add_argument("--held-out-seeds", metavar="A:B", help="seeds A <= s < B reserved for evaluation: refused if S..S+N-1 meets them")
+    p.add_argument("--batch-size", type=int, default=10, help="envs run together (LeRobot's vectorised envs)")
+    p.add_argument("--steps", type=int, default=1000, help="optimiser steps of the fine-tuning")
+    p.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it is a previous output")
+    p.set_defaults(func=_tune_termination)
 
     p = sub.add_parser("ur-recover", help="bring the UR5 out of a protective stop (explicit, never automatic)",
                        description="Over the Dashboard server: refuse an emergency stop (release the button first), "

@@ -114,3 +114,52 @@ def test_plan_min_frames_is_half_each_skills_median_duration():
     durations = torch.linspace(0.2, 4.0, 20)  # s: what a trained policy holds in skill_duration_s
     policy = SimpleNamespace(skill_duration_s=durations, config=SimpleNamespace(fps=20))
     np.testing.assert_allclose(plan_min_frames(policy), 0.5 * durations.numpy() * 20)
+
+
+def test_head_loss_is_exact_where_the_goal_was_met_and_a_bound_where_not():
+    import torch
+
+    from lerobot_dexskills.termination_tuning import head_loss
+
+    target = torch.tensor([0.5, 0.5, 0.5, 0.5])
+    reached = torch.tensor([True, True, False, False])
+    # met: 0.2 too long and 0.2 too short both cost; ran out: more time than the bound is free, less costs
+    pred = torch.tensor([0.7, 0.3, 1.5, 0.1])
+    assert float(head_loss(pred, target, reached)) == pytest.approx((0.04 + 0.04 + 0.0 + 0.16) / 4)
+
+
+def test_tune_termination_refits_only_the_heads_on_the_banks_own_rollouts(checkpoint, tmp_path):
+    from safetensors.torch import load_file
+
+    from lerobot_dexskills.segmentation import load_policy
+    from lerobot_dexskills.termination_tuning import REPORT, tune_termination
+
+    traced = evaluate_in_sim(checkpoint, SKILLS[:1], n_episodes=2, start_seed=500, output=tmp_path / "traced", batch_size=2,
+                             trace_inputs=True)
+    bank_in = load_policy(checkpoint)[0].bank_in
+    assert [x.shape for x in traced["inputs"]] == [(e["steps"], bank_in) for e in traced["episodes"]]
+    out = tmp_path / "tuned"
+    result = tune_termination(checkpoint, out, tasks=SKILLS, n_episodes=3, start_seed=500, held_out=range(400, 500),
+                              batch_size=3, steps=40)
+    report = json.loads((out / REPORT).read_text())
+    assert set(result.bank_success) == set(SKILLS) and report["seeds"] == [500, 503]
+    assert report["frames"]["held_out"] > 0 and report["after"]["train"]["loss"] < report["before"]["train"]["loss"]
+    assert set(report["after"]["held_out"]) == {"loss", "episodes", "ends_early", "mean_abs_error_frames"}
+    before, after = load_file(checkpoint / "model.safetensors"), load_file(out / "model.safetensors")
+    assert before.keys() == after.keys()
+    changed = {k for k in before if not (before[k] == after[k]).all()}
+    assert changed and all(k.startswith("termination.") for k in changed)
+    load_policy(out)  # a complete checkpoint: config and processors copied beside the new weights
+    assert {p.name for p in checkpoint.iterdir()} | {REPORT, ".dexskills_output.json"} == {p.name for p in out.iterdir()}
+
+
+def test_tune_termination_refuses_before_running_anything(checkpoint, tmp_path):
+    from lerobot_dexskills.termination_tuning import tune_termination
+
+    with pytest.raises(ValueError, match="overlap the held-out seeds 400:500"):
+        tune_termination(checkpoint, tmp_path / "a", tasks=SKILLS, n_episodes=3, start_seed=498, held_out=range(400, 500))
+    with pytest.raises(ValueError, match="primitive tasks .* not task_a"):
+        tune_termination(checkpoint, tmp_path / "b", tasks=["reach", "task_a"], n_episodes=1, start_seed=0)
+    with pytest.raises(ValueError, match="overlap"):
+        tune_termination(checkpoint, checkpoint / "tuned", tasks=SKILLS, n_episodes=1, start_seed=0)
+    assert not (tmp_path / "a").exists() and not (checkpoint / "tuned").exists()

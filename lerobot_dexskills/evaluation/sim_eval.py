@@ -57,14 +57,14 @@ class _Tracer:
     """Wraps a policy's `reset` / `select_action` to log, per step and row, the skill it executes
     and the env's `skills_done` (LeRobot's rollout gives no per-step hook without video)."""
 
-    def __init__(self, policy) -> None:
-        self.policy, self.rollouts = policy, []
+    def __init__(self, policy, inputs: bool = False) -> None:
+        self.policy, self.rollouts, self.inputs = policy, [], inputs
         self._reset, self._select = policy.reset, policy.select_action
         policy.reset, policy.select_action = self.reset, self.select_action
 
     def reset(self) -> None:
         self._reset()
-        self.rollouts.append({"skill": [], "done": [], "faults": [], "start": []})
+        self.rollouts.append({"skill": [], "done": [], "faults": [], "start": [], "inputs": []})
 
     def select_action(self, batch, **kwargs):
         action = self._select(batch, **kwargs)
@@ -77,6 +77,8 @@ class _Tracer:
         log["faults"].append([c.faulted for c in current] if len(current) == n else [False] * n)
         env_state = batch.get(OBS_ENV_STATE)
         log["start"].append(env_state[:, ENV_START].cpu().numpy() if env_state is not None else np.zeros((n, 0)))
+        if self.inputs:
+            log["inputs"].append(self.policy.bank_inputs.cpu().numpy())
         return action
 
     def detach(self) -> None:
@@ -121,12 +123,15 @@ def _episode_trace(task: str, seed: int, plan: list[int], skills: np.ndarray, do
 
 
 def evaluate_in_sim(policy_path: str | Path, tasks: list[str], *, n_episodes: int, start_seed: int, output: str | Path,
-                    batch_size: int = 1, policy_overrides: dict | None = None, videos: int = 0) -> dict:
+                    batch_size: int = 1, policy_overrides: dict | None = None, videos: int = 0,
+                    trace_inputs: bool = False) -> dict:
     """Evaluate the policy at `policy_path` on `tasks` (`dexskills_sim` names), n_episodes per task
     on seeds start_seed.., in one `eval_policy_all` call: writes OUTPUT/eval_info.json (LeRobot's,
     unchanged) and OUTPUT/skills.json, and returns {"per_task": {task: success rate}, "mean": rate,
     "episodes": [EpisodeTrace as dict]}. `policy_overrides` are config fields (`{"transition": "oracle"}`).
-    `videos`: episodes per task LeRobot renders into OUTPUT/videos (0: rendering off, ~70 ms a frame)."""
+    `videos`: episodes per task LeRobot renders into OUTPUT/videos (0: rendering off, ~70 ms a frame).
+    `trace_inputs` (a dexskills policy): the result also has "inputs", per episode the skill bank's
+    inputs at each of its steps [steps, bank_in] (not written to skills.json)."""
     from lerobot.configs.policies import PreTrainedConfig
     from lerobot.envs.factory import make_env, make_env_pre_post_processors
     from lerobot.envs.utils import close_envs
@@ -147,7 +152,7 @@ def evaluate_in_sim(policy_path: str | Path, tasks: list[str], *, n_episodes: in
     preprocessor, postprocessor = make_pre_post_processors(policy_cfg=policy_cfg, pretrained_path=str(policy_path),
                                                            preprocessor_overrides={"device_processor": {"device": "cpu"}})
     env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy_cfg)
-    tracer = _Tracer(policy)
+    tracer = _Tracer(policy, inputs=trace_inputs)
     try:
         with torch.no_grad(), quiet_robot():  # tasks run one after the other, in order (max_parallel_tasks=1)
             info = eval_policy_all(envs, policy, env_pre, env_post, preprocessor, postprocessor, n_episodes,
@@ -157,7 +162,7 @@ def evaluate_in_sim(policy_path: str | Path, tasks: list[str], *, n_episodes: in
         tracer.detach()
         close_envs(envs)
     rollouts_per_task = -(-n_episodes // batch_size)
-    episodes, rates = [], {}
+    episodes, inputs, rates = [], [], {}
     for i, task_info in enumerate(info["per_task"]):
         task, successes = task_info["task_group"], task_info["metrics"]["successes"]
         rates[task] = float(np.mean(successes))
@@ -169,10 +174,13 @@ def evaluate_in_sim(policy_path: str | Path, tasks: list[str], *, n_episodes: in
                 if k < n_episodes:
                     episodes.append(asdict(_episode_trace(task, start_seed + k, plan, skills[:, row], done[:, row],
                                                           faults[:, row], start[:, row], bool(successes[k]), env_cfg.fps)))
+                    if trace_inputs:
+                        inputs.append(np.asarray(log["inputs"])[: episodes[-1]["steps"], row])
                 k += 1
     (output / "eval_info.json").write_text(json.dumps(info, indent=2))
     (output / "skills.json").write_text(json.dumps({"episodes": episodes}, indent=2))
-    return {"per_task": rates, "mean": float(np.mean(list(rates.values()))), "episodes": episodes}
+    result = {"per_task": rates, "mean": float(np.mean(list(rates.values()))), "episodes": episodes}
+    return result | {"inputs": inputs} if trace_inputs else result
 
 
 def _env_plan(task) -> list[int]:

@@ -398,6 +398,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         self._last_action: Tensor | None = None
         self._tasks: list[str] | None = None  # each row's task string, to re-plan a row whose task changes
         self.current_skill: list[CurrentSkill] = []
+        self.bank_inputs: Tensor | None = None  # [B, bank_in] at the last frame
 
     def next_skill(self, rows: list[int] | None = None) -> None:
         """Operator call: advance the plan of the given rows (all by default) to its next skill."""
@@ -545,8 +546,9 @@ class DexSkillsPolicy(PreTrainedPolicy):
                 self._oracle_transition(batch)
             skills = self._planned_skills()
         self._executed = skills
-        bank_obs = self._bank_obs(obs, self._phase(self._steps_in_skill, skills))
-        action = self.skill_bank(bank_obs.nan_to_num(0.0, 0.0, 0.0), skills)
+        bank_obs = self._bank_obs(obs, self._phase(self._steps_in_skill, skills)).nan_to_num(0.0, 0.0, 0.0)
+        self.bank_inputs = bank_obs  # what the bank and the heads saw (`termination_tuning` records it)
+        action = self.skill_bank(bank_obs, skills)
         held = ~finite | ~action.isfinite().all(-1)
         faulted = held | clipped
         if bool(faulted.any()):
@@ -576,7 +578,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         left = np.full(len(skills), np.nan)
         rows = rows & (self._facts[2][skills] > 0)
         if self.config.termination_left_s is not None and rows.any():
-            obs = bank_obs[torch.as_tensor(rows, device=bank_obs.device)].nan_to_num(0.0, 0.0, 0.0)
+            obs = bank_obs[torch.as_tensor(rows, device=bank_obs.device)]
             left[rows] = self._predicted_time_left(obs, skills[rows]).detach().cpu().numpy()
         return left
 
