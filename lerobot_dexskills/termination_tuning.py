@@ -7,9 +7,10 @@ the expert's timing ends the bank's skill before its goal (the closed loop's aut
 transitions, README). Here the bank runs each primitive task (one skill from one of its
 starts; the env ends the episode when the goal is met) in LeRobot's evaluation loop, on seeds
 disjoint from evaluation; every frame's inputs are kept with its time left to the goal:
-exact where the goal was met (squared error), a lower bound where the episode ran out (only
-predicting less is penalised), capped at `TIME_LEFT_CAP_S` as in training. The heads are
-fine-tuned on those frames, everything else in the checkpoint is copied unchanged.
+exact where the goal was met, a lower bound where the episode ran out (only predicting less is
+penalised), capped at `TIME_LEFT_CAP_S` as in training. The heads are fine-tuned on those frames
+to predict a high quantile of the time left (`QUANTILE`), everything else in the checkpoint is
+copied unchanged.
 
 The report (`termination_tuning.json` in the output) compares the heads before and after on the
 rollouts they were fit on and on held-out ones (every `HOLDOUT_EVERY`-th): the loss, and where the raw head would
@@ -38,6 +39,12 @@ from lerobot_dexskills.skills import skill
 
 REPORT = "termination_tuning.json"
 HOLDOUT_EVERY = 5  # every 5th rollout is held out to score the heads before and after
+# The heads predict this quantile of the time left, not its mean: a skill left a frame before its
+# goal fails (the next one starts from where the goal was not met), one left a frame after it
+# mostly does not. Chosen on the held-out rollouts of the closed loop's tuning seeds (ends early:
+# MSE 13 %, 0.7: 9 %, 0.8: 9 %, 0.9: 5 %, but 0.9 ends 2 frames or more early as often as 0.8 and
+# holds more skills past the episode's end), README "One-shot imitation in simulation".
+QUANTILE = 0.8
 
 
 @dataclass
@@ -68,10 +75,12 @@ def bank_rollouts(policy_path: str | Path, tasks: list[str], *, n_episodes: int,
     return Rollouts(inputs.astype(np.float32), skills, left.astype(np.float32), reached, episode), res["per_task"]
 
 
-def head_loss(pred: torch.Tensor, target: torch.Tensor, reached: torch.Tensor) -> torch.Tensor:
-    """Squared error where the goal was met; where it was not, only predicting less than the lower bound."""
-    err = torch.where(reached, pred - target, (pred - target).clamp(max=0.0))
-    return err.square().mean()
+def head_loss(pred: torch.Tensor, target: torch.Tensor, reached: torch.Tensor, quantile: float = QUANTILE) -> torch.Tensor:
+    """The pinball loss of the `quantile` of the time left where the goal was met; where it was
+    not, only predicting less than the lower bound costs (as much as it would have there)."""
+    short = target - pred  # > 0: the head says less time is left than there was (ends early)
+    loss = torch.maximum(quantile * short, (quantile - 1.0) * short)
+    return torch.where(reached, loss, quantile * short.clamp(min=0.0)).mean()
 
 
 def _predict(policy: DexSkillsPolicy, r: Rollouts, rows: np.ndarray) -> torch.Tensor:
@@ -146,7 +155,7 @@ def tune_termination(policy_path: str | Path, output: str | Path, *, tasks: list
         report = fit_heads(policy, rollouts, steps=steps, lr=lr, batch_size=1024)
         report |= {"policy": str(policy_path), "tasks": tasks, "episodes_per_task": n_episodes,
                    "seeds": [start_seed, start_seed + n_episodes], "held_out_seeds": [held_out.start, held_out.stop] if held_out else None,
-                   "steps": steps, "lr": lr, "bank_success": success}
+                   "steps": steps, "lr": lr, "quantile": QUANTILE, "bank_success": success}
         shutil.copytree(policy_path, root)
         policy.save_pretrained(root)
         (root / REPORT).write_text(json.dumps(report, indent=2))

@@ -123,9 +123,10 @@ def test_head_loss_is_exact_where_the_goal_was_met_and_a_bound_where_not():
 
     target = torch.tensor([0.5, 0.5, 0.5, 0.5])
     reached = torch.tensor([True, True, False, False])
-    # met: 0.2 too long and 0.2 too short both cost; ran out: more time than the bound is free, less costs
+    # met: 0.2 too long costs 0.2 x 0.2, 0.2 too short 0.8 x 0.2; ran out: more than the bound is free, less costs
     pred = torch.tensor([0.7, 0.3, 1.5, 0.1])
-    assert float(head_loss(pred, target, reached)) == pytest.approx((0.04 + 0.04 + 0.0 + 0.16) / 4)
+    assert float(head_loss(pred, target, reached, quantile=0.8)) == pytest.approx((0.04 + 0.16 + 0.0 + 0.32) / 4)
+    assert float(head_loss(pred, target, reached, quantile=0.5)) == pytest.approx((0.1 + 0.1 + 0.0 + 0.2) / 4)
 
 
 def test_tune_termination_refits_only_the_heads_on_the_banks_own_rollouts(checkpoint, tmp_path):
