@@ -154,8 +154,13 @@ def test_tune_termination_refits_only_the_heads_on_the_banks_own_rollouts(checkp
     assert {p.name for p in checkpoint.iterdir()} | {REPORT, ".dexskills_output.json"} == {p.name for p in out.iterdir()}
 
 
-def test_tune_termination_refuses_before_running_anything(checkpoint, tmp_path):
+def test_tune_termination_refuses_before_running_anything(checkpoint, tmp_path, capsys):
+    from lerobot_dexskills.cli import main as dexskills
     from lerobot_dexskills.termination_tuning import tune_termination
+
+    assert dexskills(["tune-termination", "--policy", str(checkpoint), "--output", str(tmp_path / "cli"), "--seed", "498",
+                      "--episodes", "3", "--held-out-seeds", "400:500"]) == 2
+    assert "tune-termination: error: seeds 498:501 overlap the held-out seeds 400:500" in capsys.readouterr().err
 
     with pytest.raises(ValueError, match="overlap the held-out seeds 400:500"):
         tune_termination(checkpoint, tmp_path / "a", tasks=SKILLS, n_episodes=3, start_seed=498, held_out=range(400, 500))
@@ -163,4 +168,4 @@ def test_tune_termination_refuses_before_running_anything(checkpoint, tmp_path):
         tune_termination(checkpoint, tmp_path / "b", tasks=["reach", "task_a"], n_episodes=1, start_seed=0)
     with pytest.raises(ValueError, match="overlap"):
         tune_termination(checkpoint, checkpoint / "tuned", tasks=SKILLS, n_episodes=1, start_seed=0)
-    assert not (tmp_path / "a").exists() and not (checkpoint / "tuned").exists()
+    assert not any((tmp_path / name).exists() for name in ("a", "b", "cli")) and not (checkpoint / "tuned").exists()
