@@ -4,9 +4,8 @@ as a baseline beside the DexSkills skill bank in `dexskills_sim`.
     python benchmarks/bench_act.py --output DIR [--quick] [--tasks task_b,task_c] [--steps N] [--eval-episodes N]
 
 DexSkills segments one demonstration into skills it already has; ACT has to learn the whole task
-from the demonstrations alone. Per task (default task_b, the paper's real-robot task B, and task_c,
-task_f, task_k, task_n; task A, the paper's other real-robot task, is not in the simulator, nor are
-the other tasks listed as not covered, so ACT covers only tasks the simulator has):
+from the demonstrations alone. Per task (default task_a and task_b, the paper's real-robot tasks, and
+task_c, task_f, task_k, task_n; the mean is over the tasks run, named in the table):
 
 1. Demonstrations by the scripted expert (`recording.record`), seeds from DEMO_SEED, held out from
    the evaluation seeds: `act_n1` trains on the one demonstration `examples/closed_loop.py` uses
@@ -52,7 +51,6 @@ from lerobot.datasets.dataset_tools import delete_episodes
 from lerobot.utils.constants import OBS_ENV_STATE, OBS_STATE
 from tqdm import tqdm
 
-from lerobot_dexskills import skills as taxonomy
 from lerobot_dexskills.envs.tasks import TASKS, make_task
 from lerobot_dexskills.evaluation.sim_eval import evaluate_in_sim
 from lerobot_dexskills.recording import record
@@ -62,7 +60,6 @@ from closed_loop import DEMO_ATTEMPTS, DEMO_SEED, EVAL_SEED, step  # noqa: E402
 
 DEFAULT_TASKS = ("task_a", "task_b", "task_c", "task_f", "task_k", "task_n")  # A and B, four more
 QUICK_TASKS = ("task_b", "task_f")
-PAPER_REAL_ROBOT = ("task_a", "task_b")  # the paper's two real-robot tasks
 DEMO_ATTEMPTS_N10 = 14  # expert attempts from DEMO_SEED to find 10 successes
 METHODS = {"act_n1": 1, "act_n10": 10}  # method -> demonstrations per task
 ACT_SIZE = {"dim_model": 128, "n_heads": 4, "dim_feedforward": 512, "n_encoder_layers": 2, "n_decoder_layers": 1,
@@ -71,19 +68,13 @@ INPUTS = {OBS_STATE: "STATE", OBS_ENV_STATE: "ENV"}  # what ACT sees; never hapt
 REPO_ID = "local/dexskills_sim"
 
 
-def covered_and_missing(names: list[str]) -> tuple[list[str], list[str]]:
-    """`names` split into the simulator's long-horizon tasks and the paper's tasks it lacks (not
-    covered); any other name is an error."""
-    paper = {f"task_{letter.lower()}" for letter in taxonomy.TASKS}
-    unknown = [n for n in names if n not in paper]
-    if unknown:
-        raise SystemExit(f"--tasks: {unknown} are not long-horizon tasks; expected names from {sorted(paper)}")
-    return [n for n in names if n in TASKS], [n for n in names if n not in TASKS]
-
-
-def not_in_simulator() -> list[str]:
-    """The paper's long-horizon tasks the simulator does not have (no method can run them)."""
-    return [f"task_{letter.lower()}" for letter in taxonomy.TASKS if f"task_{letter.lower()}" not in TASKS]
+def long_horizon(names: list[str]) -> list[str]:
+    """`names`, checked to be the simulator's long-horizon tasks (any other name is an error)."""
+    unknown = [n for n in names if n not in TASKS or TASKS[n].primitive]
+    if unknown or not names:
+        raise SystemExit(f"--tasks: {unknown or names} are not long-horizon tasks; expected names from "
+                         f"{sorted(t for t in TASKS if not TASKS[t].primitive)}")
+    return names
 
 
 def demonstrations(dataset: Path) -> dict[str, list[int]]:
@@ -170,13 +161,11 @@ def table(methods: dict[str, dict], act: dict) -> str:
               f"({', '.join(f'{m} {n}' for m, n in seeds['attempts'].items())} attempts)."]
     if undemonstrated:
         lines.append(f"No demonstration (the scripted expert failed every attempt): {', '.join(undemonstrated)}.")
-    lines.append(f"Not covered: {', '.join(act['not_covered']) or 'none'} (not in the simulator; the paper's "
-                 f"real-robot tasks are {' and '.join(PAPER_REAL_ROBOT)}).")
     return "\n".join(lines) + "\n"
 
 
 def run(out: Path, tasks: list[str], *, steps: int, batch_size: int, n_eval: int, eval_start: int,
-        attempts: dict[str, int], not_covered: list[str]) -> dict:
+        attempts: dict[str, int]) -> dict:
     """Record, train and evaluate every (task, method); merge into OUT/results.json; the results.
     `attempts`: expert seeds from DEMO_SEED per method (its demonstrations: the first successes)."""
     eval_seeds = range(eval_start, eval_start + n_eval)
@@ -206,7 +195,7 @@ def run(out: Path, tasks: list[str], *, steps: int, batch_size: int, n_eval: int
         timings[f"eval {task} {method}"] = time.perf_counter() - t
     methods = {m: method_entry(rates[m], counts[m]) for m in METHODS}
     act = {"config": {**ACT_SIZE, "steps": steps, "batch_size": batch_size}, "inputs": list(INPUTS),
-           "parameters": n_parameters(checkpoint) if checkpoint else 0, "not_covered": not_covered,
+           "parameters": n_parameters(checkpoint) if checkpoint else 0,
            "seeds": {"demonstration": DEMO_SEED, "attempts": attempts, "eval": [eval_seeds.start, eval_seeds.stop]},
            "timings_s": timings}
     merge_results(out / "results.json", methods, act)
@@ -227,16 +216,12 @@ def main() -> None:
                         help="expert attempts from DEMO_SEED whose first 10 successes act_n10 trains on")
     args = parser.parse_args()
     names = args.tasks.split(",") if args.tasks else list(QUICK_TASKS if args.quick else DEFAULT_TASKS)
-    tasks, missing = covered_and_missing([n.strip() for n in names if n.strip()])
-    not_covered = sorted(set(missing) | {t for t in PAPER_REAL_ROBOT if t not in TASKS})
-    if not tasks:
-        raise SystemExit(f"none of {names} is in the simulator; it has {[t for t in TASKS if not TASKS[t].primitive]}")
-    print(f"ACT on {', '.join(tasks)}; not covered (not in the simulator): {', '.join(not_covered)} "
-          f"(the simulator lacks {', '.join(not_in_simulator())})")
+    tasks = long_horizon([n.strip() for n in names if n.strip()])
+    print(f"ACT on {', '.join(tasks)}")
     start = time.perf_counter()
     result = run(Path(args.output), tasks, steps=args.steps or (50 if args.quick else 3000), batch_size=args.batch_size,
                  n_eval=args.eval_episodes or (2 if args.quick else 10), eval_start=args.eval_seed_start,
-                 attempts={"act_n1": DEMO_ATTEMPTS, "act_n10": args.demo_attempts}, not_covered=not_covered)
+                 attempts={"act_n1": DEMO_ATTEMPTS, "act_n10": args.demo_attempts})
     print((Path(args.output) / "act_table.md").read_text())
     for name, seconds in result["act"]["timings_s"].items():
         print(f"{name}: {seconds:.1f} s")

@@ -29,7 +29,7 @@ def test_act_trains_evaluates_and_merges_beside_existing_methods(tmp_path):
     (tmp_path / "results.json").write_text(json.dumps({"methods": {"oracle_plan_auto": {"per_task": {"task_f": 0.5},
                                                                                       "mean": 0.5}}, "per_skill": {}}))
     result = bench.run(tmp_path, ["task_f"], steps=5, batch_size=8, n_eval=1, eval_start=200_000,
-                       attempts={"act_n1": 2, "act_n10": 2}, not_covered=["task_p"])
+                       attempts={"act_n1": 2, "act_n10": 2})
     saved = json.loads((tmp_path / "results.json").read_text())
     assert saved["methods"]["oracle_plan_auto"]["mean"] == 0.5 and "per_skill" in saved  # the closed loop's survive
     for method, n in (("act_n1", 1), ("act_n10", 2)):  # both from the same 2 attempts
@@ -53,6 +53,7 @@ def test_undemonstrated_tasks_stay_out_of_the_mean():
     entry = bench.method_entry({"task_f": 0.4}, {"task_b": 0, "task_f": 10})
     assert entry == {"per_task": {"task_f": 0.4}, "mean": 0.4, "tasks": ["task_f"],
                      "demonstrations": {"task_b": 0, "task_f": 10}, "undemonstrated": ["task_b"]}
-    assert bench.covered_and_missing(["task_p", "task_f"]) == (["task_f"], ["task_p"])  # P: no spheres in the package
-    with pytest.raises(SystemExit):
-        bench.covered_and_missing(["grasp"])
+    assert bench.long_horizon(["task_p", "task_f"]) == ["task_p", "task_f"]
+    for names in (["grasp"], ["task_z"], []):
+        with pytest.raises(SystemExit, match="not long-horizon tasks"):
+            bench.long_horizon(names)

@@ -41,8 +41,8 @@ def test_tasks_come_from_the_taxonomy():
 
 
 # wrist turn, drop, shakes, rotate then twist, the bottle stood up then poured, the sponge flipped then grasped,
-# the rigid package touched and wiped back
-@pytest.mark.parametrize("task", ["task_k", "task_m", "task_h", "task_l", "task_e", "task_q", "task_b"])
+# the rigid package touched and wiped back, the package poured then stood up away from the bowl
+@pytest.mark.parametrize("task", ["task_k", "task_m", "task_h", "task_l", "task_e", "task_q", "task_b", "task_p"])
 def test_long_horizon_expert_meets_every_goal_in_order(task):
     """skills_done rises by one at a time up to the plan's length; doing nothing meets none."""
     for seed in (0, 1):

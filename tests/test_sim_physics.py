@@ -11,7 +11,8 @@ from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
 from lerobot_dexskills.layout import STATE_CONTACT
 from lerobot_dexskills.recording import task_groups
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS
-from lerobot_dexskills.sim.scene import ARM_COLLISION_LINKS, BOTTLE, N_SPHERES, build_model
+from lerobot_dexskills.envs.pour_skills import spheres_in_bowl
+from lerobot_dexskills.sim.scene import ARM_COLLISION_LINKS, BOTTLE, N_SPHERES, OBJECTS, PACKAGE, build_model
 
 
 def run_expert(env, seed, policy=None):
@@ -65,10 +66,29 @@ def test_reset_is_a_function_of_task_and_seed(task):
     assert not np.allclose(other.sim.data.qpos, fresh.sim.data.qpos)
 
 
-def _spheres_inside_bottle(env) -> int:
-    rot, centre = env.object_rot("bottle"), env.object_pos("bottle")
-    half = np.array(BOTTLE.size) / 2
+def _spheres_inside(env, container: str = BOTTLE.name) -> int:
+    rot, centre = env.object_rot(container), env.object_pos(container)
+    half = np.array(next(o for o in OBJECTS if o.name == container).size) / 2
     return sum(bool(np.all(np.abs(rot.T @ (env.object_pos(f"sphere_{i}") - centre)) < half)) for i in range(N_SPHERES))
+
+
+def test_the_package_keeps_its_spheres_until_it_is_poured():
+    """Task P's container: grasped and lifted at reset with the spheres inside, it keeps them
+    while held level and carried; the pour tips them out of its open end into the bowl."""
+    for seed in (3, 4):
+        env = DexSkillsSimEnv("pour_package", render_mode=None)
+        env.reset(seed=seed)
+        assert env._task.prepared and _spheres_inside(env, PACKAGE.name) == N_SPHERES
+        assert _spheres_inside(env, BOTTLE.name) == 0
+        carry = np.zeros(len(ACTION_KEYS))
+        carry[1] = -0.015  # 15 cm towards the bowl at 30 cm/s, then still
+        for k in range(20):
+            obs, *_ = env.step(carry if k < 10 else np.zeros(len(ACTION_KEYS)))
+        assert _spheres_inside(env, PACKAGE.name) == N_SPHERES and spheres_in_bowl(env) == 0
+        assert obs["skills_done"][0] == 0
+        assert run_expert(env, seed)["is_success"]
+        assert spheres_in_bowl(env) >= N_SPHERES / 2 and env.fingertips_on(PACKAGE.name) >= 3
+        env.close()
 
 
 @pytest.mark.parametrize("task", ["flip", "flip_sponge"])
@@ -86,7 +106,7 @@ def test_flip_turns_the_object_over_and_lets_go(task):
         assert env.fingertips_on(obj) == 0 and not env.contacts().any()
         if obj == "bottle":
             assert abs(up_before) < 0.1 and up_after > np.cos(np.deg2rad(10))
-            assert _spheres_inside_bottle(env) == N_SPHERES
+            assert _spheres_inside(env) == N_SPHERES
         else:
             assert up_before > 0.99 and up_after < -np.cos(np.deg2rad(10))
         env.close()

@@ -40,7 +40,7 @@ from lerobot_dexskills.features import HapticFeatureExtractor
 from lerobot_dexskills.layout import FEATURE_DIM, STATE_DIM
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS, UR5Allegro, UR5AllegroConfig, raw_frame
 from lerobot_dexskills.sim.robot_description import EE_LINK
-from lerobot_dexskills.sim.scene import BOTTLE, N_SPHERES, OBJECTS
+from lerobot_dexskills.sim.scene import BOTTLE, N_SPHERES, OBJECTS, PACKAGE, PACKAGE_WALL, SPHERE_RADIUS
 
 ENV_STATE_DIM = 14  # object pose now (7), object pose at the episode's start (7)
 NOISE_STREAM = 0xDA27  # the action noise's seed is (reset seed, this): placements are the noise-free episode's
@@ -132,8 +132,6 @@ class DexSkillsSimEnv(gym.Env):
             self._set_free(name, np.array([*xy, spec.size[1] / 2 + 1e-4]), quat=np.roll(quat, 1))  # (w, x, y, z)
         else:
             self._set_free(name, np.array([*xy, spec.size[2] / 2 + 1e-4]), yaw)
-        if name == BOTTLE.name:
-            self._refill_bottle()
 
     def _set_free(self, name: str, pos: np.ndarray, yaw: float = 0.0, quat: np.ndarray | None = None) -> None:
         joint = self.sim.model.joint(f"{name}_free")
@@ -142,14 +140,20 @@ class DexSkillsSimEnv(gym.Env):
         self.sim.data.qpos[adr : adr + 7] = [*pos, *q]
         self.sim.data.qvel[dof : dof + 6] = 0.0
 
-    def _refill_bottle(self) -> None:
-        """Stack the spheres inside the bottle, wherever it stands."""
+    def fill(self, container: str) -> None:
+        """Put the spheres at rest inside `container` (the bottle or the package), wherever it
+        lies: stacked on the bottle's floor, in a row along the package's closed end."""
         mujoco.mj_kinematics(self.sim.model, self.sim.data)
-        base, rot = self.object_pos(BOTTLE.name), self.object_rot(BOTTLE.name)
+        base, rot = self.object_pos(container), self.object_rot(container)
         for i in range(N_SPHERES):
-            layer, k = divmod(i, 4)
-            local = np.array([0.012 * (1 if k % 2 else -1), 0.012 * (1 if k // 2 else -1),
-                              -BOTTLE.size[2] / 2 + 0.015 + 0.02 * layer])  # fmt: skip
+            if container == BOTTLE.name:
+                layer, k = divmod(i, 4)
+                local = np.array([0.012 * (1 if k % 2 else -1), 0.012 * (1 if k // 2 else -1),
+                                  -BOTTLE.size[2] / 2 + 0.015 + 0.02 * layer])  # fmt: skip
+            else:
+                column, side = divmod(i, 2)
+                local = np.array([PACKAGE.size[0] / 2 - 0.014 - 0.018 * column, 0.013 * (1 if side else -1),
+                                  -PACKAGE.size[2] / 2 + PACKAGE_WALL + SPHERE_RADIUS + 5e-4])  # fmt: skip
             self._set_free(f"sphere_{i}", base + rot @ local)
 
     def move_hand(self, flange_pos: np.ndarray, flange_rot: np.ndarray, hand: np.ndarray,

@@ -21,7 +21,7 @@ from scipy.spatial.transform import Rotation
 from lerobot_dexskills.envs import scripted
 from lerobot_dexskills.envs.grasp_skills import OPEN_STEPS, PreGrasp, grasp_controller, open_fingers
 from lerobot_dexskills.envs.sim_skill import AT_REST, SimSkill, register
-from lerobot_dexskills.sim.scene import BOTTLE, OBJECTS, PACKAGE, SPONGE, TABLE_TOP
+from lerobot_dexskills.sim.scene import BOTTLE, OBJECTS, PACKAGE, POUR_TARGET, SPONGE, TABLE_TOP
 
 if TYPE_CHECKING:
     from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
@@ -32,6 +32,10 @@ TWIST_STEP = 0.08  # wrist roll per step (rad)
 TWIST_CLEARANCE = 0.08  # a twist lifts an object resting on the table this far first (m): the roll swings it down
 UPRIGHT_TOL = np.deg2rad(10.0)  # vertical_place: the long axis this close to vertical
 PLACE_GAP = 0.002  # the expert lowers the object's bottom to this height above the table (m)
+# An object held this close to the bowl's axis (m), as task P's pour leaves the package, is
+# first carried level to `BOWL_CLEARANCE` from it, away from the bowl, before it is set down
+# (carried to 18 cm, the palm beside the upright package came down on the bowl's wall).
+BOWL_NEAR, BOWL_CLEARANCE = 0.2, 0.25
 ROTATE_GOAL, ROTATE_ANGLE = np.deg2rad(45.0), np.deg2rad(55.0)  # the yaw a rotate needs, and the expert's turn
 FLIP_BACK_OFF = 0.06  # after a flip the open hand backs away from the bottle this far, level (m)
 FLIP_CLEAR = 0.19  # ... so that the flange ends this far from its axis (m; 0.15-0.16 when the hand opens)
@@ -107,10 +111,11 @@ class TwistController(scripted.ScriptedController):
 
 
 class VerticalPlaceController(scripted.ScriptedController):
-    """`vertical_place`: turn the held object's long axis upright (measured on the object),
-    then lower it until its bottom is `PLACE_GAP` above the table."""
+    """`vertical_place`: carry the held object clear of the bowl if it is over it
+    (`BOWL_NEAR`), turn its long axis upright (measured on the object), then lower it until
+    its bottom is `PLACE_GAP` above the table."""
 
-    first_phase = "upright"
+    first_phase = "clear"
 
     def __init__(self, rng: np.random.Generator | None = None, obj: str = BOTTLE.name):
         self.obj, self.half_length = obj, long_axis(obj)[1]
@@ -118,6 +123,14 @@ class VerticalPlaceController(scripted.ScriptedController):
         super().__init__(rng=rng)
 
     def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
+        if self.phase == "clear":
+            away = pose[:2] - np.array(POUR_TARGET)
+            if np.linalg.norm(away) >= BOWL_NEAR:
+                self.phase = "upright"
+            else:
+                goal = np.array(POUR_TARGET) + away / max(np.linalg.norm(away), 1e-9) * BOWL_CLEARANCE
+                action[:2] = self._toward(pose[:2], goal)
+                return
         error = upright_error(self.obj, Rotation.from_quat(pose[3:7]).as_matrix(), self.end)
         angle = float(np.linalg.norm(error))
         if self.phase == "upright":

@@ -24,7 +24,7 @@ from scipy.spatial.transform import Rotation
 
 from lerobot_dexskills.layout import STATE_CONTACT, STATE_EE_POS
 from lerobot_dexskills.sim.robot_description import PALM_OFFSET
-from lerobot_dexskills.sim.scene import BOTTLE, POUR_TARGET
+from lerobot_dexskills.sim.scene import BOTTLE
 
 # Flange orientation of the palm-down grasp: columns are the palm x, y, z axes in the world.
 PALM_DOWN = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
@@ -66,10 +66,6 @@ WIPE_TRAVEL = 0.12  # flange travel along +x of one wipe (m)
 # Before touching, the flange centres over the object this far behind its middle (m): the
 # fingertips slip ~4 cm over the sponge during a wipe, and at its leading edge they tip it.
 WIPE_SETBACK = 0.01
-TILT_STEP = 0.08  # bottle tilt per step while pouring (rad)
-POUR_TILT = 2.6  # total tilt (rad): 150 deg, mouth down, so the spheres roll past the shoulder
-CARRY_MOUTH_HEIGHT = 0.30  # mouth height over the bowl, upright: the bottom clears the bowl (m)
-POUR_MOUTH_HEIGHT = 0.12  # mouth height at full tilt, lowered in proportion to the tilt (m)
 DRIFT_M = 0.003  # per-step scale of the smooth drift on free-space moves (m)
 # A palm-down grasp turns the wrist about the vertical to square the hand to an object lying
 # askew by more than this (rad): every task places its objects within it, a flipped sponge lands
@@ -250,28 +246,4 @@ class WipeController(ScriptedController):
         if self.phase == "wipe":
             action[0] = self.direction * WIPE_STEP
             if self.direction * (ee_pos[0] - self.wipe_end) >= 0:
-                self.phase = "hold"
-
-
-class PourController(ScriptedController):
-    """`pour`: from the bottle held (lifted by `SideGraspController`, upright or already
-    tipped towards +x), carry its mouth over the bowl, then tilt it about +y (mouth towards
-    +x) until its axis is `POUR_TILT` past upright, as measured on the bottle, keeping the
-    mouth over the bowl; then hold it there."""
-
-    first_phase = "carry"
-
-    def _act(self, action: np.ndarray, ee_pos: np.ndarray, contact: np.ndarray, pose: np.ndarray) -> None:
-        axis = Rotation.from_quat(pose[3:7]).as_matrix()[:, 2]
-        tilt = float(np.clip(np.arctan2(axis[0], axis[2]), 0.0, POUR_TILT))  # towards +x
-        mouth = pose[:3] + axis * BOTTLE.size[2] / 2
-        height = CARRY_MOUTH_HEIGHT + (POUR_MOUTH_HEIGHT - CARRY_MOUTH_HEIGHT) * tilt / POUR_TILT
-        goal = np.array([*POUR_TARGET, height])
-        # The bottle is held firmly: a flange step moves the mouth by about the same step.
-        action[:3] = self._toward(mouth, goal)
-        if self.phase == "carry" and np.linalg.norm(goal - mouth) < 0.02:
-            self.phase = "tilt"
-        if self.phase == "tilt":
-            action[4] = min(TILT_STEP, POUR_TILT - tilt)
-            if tilt >= POUR_TILT - 0.01:
                 self.phase = "hold"

@@ -71,6 +71,8 @@ class Task:
         # The skills run at reset: `prep`, or those naturally before the first skill.
         self.prep = list(prep) if prep is not None else preceding(skills[0])
         chain = [*self.prep, *skills]
+        # The spheres lie in the object the task pours from, else in the bottle.
+        self.container = object_name if "pour" in chain else BOTTLE.name
         # Up to a flip in the chain, the object is still to be flipped (the bottle lies on its side).
         flip = next((i for i, s in enumerate(chain) if SIM_SKILLS[s].flips), -1)
         self.to_flip = [i <= flip for i in range(len(chain))]
@@ -102,6 +104,7 @@ class Task:
             y = rng.uniform(0.0, 0.08) if self.to_flip[0] else rng.uniform(-0.08, 0.08)
             env.place_object(self.object_name, (0.5 + rng.uniform(-0.05, 0.05), y),
                              yaw=np.pi / 2 + rng.uniform(-0.05, 0.05))  # fmt: skip
+        env.fill(self.container)
         self._place_robot(env)
         self._expert_seed = int(rng.integers(2**31))
         prep_rng = np.random.default_rng(int(rng.integers(2**31)))

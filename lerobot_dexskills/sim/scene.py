@@ -14,8 +14,9 @@ step at well over 20x real time on one core) and for robust contacts:
   actuator whose target the IK writes: the robot behaves like the position-controlled
   UR5 and Allegro.
 - The objects are rigid bodies with soft contacts (no flex bodies). The bottle is a
-  thin-walled box shell open at the top, holding a few small spheres to pour into a
-  walled bowl; a floor under the table catches whatever falls.
+  thin-walled box shell open at the top, the package a closed carton open at one end
+  above a low lip; either holds a few small spheres to pour into a walled bowl; a floor
+  under the table catches whatever falls.
 - Nothing is welded: grasps hold by friction alone, on elliptic cones with a high
   `impratio` (stiff friction). The servo-style ramp of joint targets in `sim_backend`
   keeps the arm from jerking held objects loose.
@@ -69,9 +70,14 @@ PACKAGE = ObjectSpec("package", (0.14, 0.075, 0.04), 0.015, (0.7, 0.5, 0.3, 1))
 BOTTLE = ObjectSpec("bottle", (0.07, 0.07, 0.22), 0.220, (0.3, 0.6, 0.9, 0.6))
 OBJECTS: tuple[ObjectSpec, ...] = (SPONGE, PACKAGE, BOTTLE)
 BOTTLE_WALL = 0.005  # m
-N_SPHERES = 6  # spheres poured from the bottle (capped: each adds contacts)
+PACKAGE_WALL = 0.004  # m
+# The package's open end (its -x end) keeps a lip this high over its floor: a sphere resting
+# against it rolls over only once the floor tips past acos(1 - lip / radius) = 51 deg towards
+# the opening, so carrying (under 1 g sideways) keeps the spheres in and a pour empties it.
+PACKAGE_SILL = 0.003  # m
+N_SPHERES = 6  # spheres poured from the container (capped: each adds contacts)
 SPHERE_RADIUS = 0.008  # m
-SPHERE_MASS = 0.002  # kg, included in the bottle's 220 g
+SPHERE_MASS = 0.002  # kg (the bottle's 220 g include them)
 POUR_TARGET = (0.55, -0.25)  # x, y of the bowl the bottle is poured over (m)
 BOWL_RADIUS, BOWL_HEIGHT = 0.08, 0.045  # inner radius and wall height of the bowl (m)
 FLOOR_Z = -0.72  # the floor under the table (m)
@@ -132,6 +138,32 @@ def _box_body(parent: mujoco.MjsBody, spec: ObjectSpec, pos: tuple[float, float,
     )  # fmt: skip
     _set_bits(geom, _WORLD_BITS)
     return body
+
+
+def _package_body(parent: mujoco.MjsBody, pos: tuple[float, float, float]) -> None:
+    """A closed carton of the package's size whose -x end is open above a `PACKAGE_SILL`
+    lip: its outside (the faces that are touched, wiped and grasped) is the solid box's, and
+    spheres put in it pour out of the open end when it is tipped end down. The walls stand on
+    the bottom plate, so only the bottom touches the table, as the solid box did."""
+    sx, sy, sz = (s / 2 for s in PACKAGE.size)
+    w = PACKAGE_WALL / 2
+    inner = sz - 2 * w  # half height between bottom and top plates
+    plates = [
+        ((0, 0, -sz + w), (sx, sy, w)),  # bottom
+        ((0, 0, sz - w), (sx, sy, w)),  # top
+        ((0, sy - w, 0), (sx, w, inner)),
+        ((0, -sy + w, 0), (sx, w, inner)),
+        ((sx - w, 0, 0), (w, sy - 2 * w, inner)),  # the closed end
+        ((-sx + w, 0, -inner + PACKAGE_SILL / 2), (w, sy - 2 * w, PACKAGE_SILL / 2)),  # the lip
+    ]
+    body = parent.add_body(name=PACKAGE.name, pos=pos)
+    body.add_freejoint(name=f"{PACKAGE.name}_free")
+    for i, (p, half) in enumerate(plates):
+        geom = body.add_geom(
+            name=f"{PACKAGE.name}_{i}", type=mujoco.mjtGeom.mjGEOM_BOX, pos=p, size=half, rgba=PACKAGE.rgba,
+            mass=PACKAGE.mass / len(plates), solref=PACKAGE.solref, solimp=PACKAGE.solimp, friction=[1.0, 0.01, 0.001],
+        )  # fmt: skip
+        _set_bits(geom, _WORLD_BITS)
 
 
 def _bottle_body(parent: mujoco.MjsBody, pos: tuple[float, float, float]) -> None:
@@ -264,7 +296,7 @@ def _add_world(spec: mujoco.MjSpec) -> None:
                             rgba=(0.3, 0.3, 0.32, 1)))  # fmt: skip
     _add_bowl(world)
     _box_body(world, SPONGE, (0.45, 0.25, TABLE_TOP + SPONGE.size[2] / 2))
-    _box_body(world, PACKAGE, (0.3, 0.3, TABLE_TOP + PACKAGE.size[2] / 2))
+    _package_body(world, (0.3, 0.3, TABLE_TOP + PACKAGE.size[2] / 2))
     _bottle_body(world, (0.25, -0.3, TABLE_TOP + BOTTLE.size[2] / 2))
 
 
