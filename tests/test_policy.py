@@ -221,7 +221,7 @@ def test_termination_heads_learn_the_time_left_to_each_demonstrations_end():
 def test_auto_transition_follows_the_termination_head(head):
     meta = None if head == "untrained" else TwoEpisodes()
     policy = DexSkillsPolicy(tiny_config(plan="reach,grasp", switch_confidence=None), dataset_meta=meta).eval()
-    policy.skill_duration_s[skill("reach").index] = 1.0  # median 20 frames: an early end after 0.5 x 20 = 10
+    policy.skill_shortest_s[skill("reach").index] = 0.625  # shortest 12.5 frames: an early end after 0.8 x 12.5 = 10
     policy.skill_longest_s[skill("reach").index] = 1.0  # longest 20 frames: left after 1.5 x 20 = 30 at the latest
     with torch.no_grad():  # the reach head's output is its bias: no time left at every frame, or 10 s
         last = policy.termination.mlps[skill("reach").index][-1]

@@ -148,8 +148,12 @@ class DexSkillsConfig(PreTrainedConfig):
             advances only on `policy.next_skill()` (the paper's operator); `oracle` follows the env's
             `observation.skills_done` (the operator played by the simulator's skill-goal signal).
         min_skill_fraction / max_skill_fraction: the auto rule's bounds, as fractions of a skill's
-            median demonstrated duration (the earliest an early end may come) and of its longest
-            demonstration (the latest it is left: a skill's starts can differ eightfold in duration).
+            shortest demonstration (the earliest an early end may come) and of its longest (the
+            latest it is left): a skill's starts can differ tenfold in duration (a pre-grasp that
+            first turns the wrist), so the floor is the shortest start's, never the median's. 0.8
+            was chosen on development seeds 250,000-250,004 of the closed loop, oracle plans: (b)
+            0.642 against 0.589 for 0.5 x the median (the previous rule) and 0.579 for 0.5 x the
+            shortest (the README, closed loop).
         termination_left_s: a skill ends early once its termination head predicts less than this
             time left to its goal (0.025 s: half a frame at 20 fps; None: the heads are not consulted).
         switch_confidence: smoothed segmenter probability of the next planned skill that ends a skill
@@ -209,7 +213,7 @@ class DexSkillsConfig(PreTrainedConfig):
     plan: str | None = None
     plans: str | None = None
     transition: str = "auto"
-    min_skill_fraction: float = 0.5
+    min_skill_fraction: float = 0.8
     max_skill_fraction: float = 1.5
     termination_left_s: float | None = 0.025
     switch_confidence: float | None = 0.6

@@ -17,7 +17,7 @@ Acting (`select_action`), per batch row:
   it (the paper's operator); with `transition="oracle"` the env's `observation.skills_done` does.
   With `transition="auto"` the rule learned from the demonstrations is: leave skill s once the
   time spent in it reaches `max_skill_fraction` x its longest demonstration, or earlier (but
-  after `min_skill_fraction` x its median demonstrated duration) when s's termination head predicts
+  after `min_skill_fraction` x its shortest demonstration) when s's termination head predicts
   less than `termination_left_s` left to its goal, or the segmenter's causally smoothed
   recognition of the next planned skill reaches `switch_confidence`. A plan naming a skill the
   training data had no demonstration of is refused at `reset()` (before an episode starts).
@@ -65,6 +65,9 @@ from lerobot_dexskills.skills import NUM_SKILLS, SKILLS, parse_skill_sequence
 _SKILL_BY_NAME = {s.name: s.index for s in SKILLS}
 _INT_DTYPES = (torch.uint8, torch.int8, torch.int16, torch.int32, torch.int64)
 DEFAULT_SKILL_DURATION_S = 3.0  # used for skills the training data had no demonstration of
+# What the demonstrations taught about each skill, saved as buffers: the median duration scales
+# the bank's phase input, the shortest and longest bound the auto rule, the count gates plans.
+SKILL_FACTS = ("skill_duration_s", "skill_shortest_s", "skill_longest_s", "skill_episodes")
 TIME_LEFT_CAP_S = 2.0  # termination targets beyond it are it: how long a skill has still to go matters only near its end
 
 
@@ -143,14 +146,14 @@ class DexSkillsPolicy(PreTrainedPolicy):
         self.skill_bank = SkillBank(NUM_SKILLS, self.bank_in, config.skill_bank_hidden_dims, self.action_dim)
         self.termination = SkillBank(NUM_SKILLS, self.bank_in, config.termination_hidden_dims, 1)
         # Saved in checkpoints: the "pre-trained AE" stage counter and what the demonstrations taught
-        # (median duration and number of episodes per skill; -1: trained without dataset metadata).
+        # (median, shortest and longest duration and number of episodes per skill; -1: trained
+        # without dataset metadata).
         self.register_buffer("train_step", torch.zeros((), dtype=torch.long))
-        durations, longest, episodes = _skill_facts(dataset_meta, config.fps)
-        self.register_buffer("skill_duration_s", durations)
-        self.register_buffer("skill_longest_s", longest)
-        self.register_buffer("skill_episodes", episodes)
+        facts = _skill_facts(dataset_meta, config.fps)
+        for name, fact in zip(SKILL_FACTS, facts, strict=True):
+            self.register_buffer(name, fact)
         # The dataset's facts win over a checkpoint's when fine-tuning on it (`_load_as_safetensor`).
-        self._dataset_facts = (durations.clone(), longest.clone(), episodes.clone()) if dataset_meta is not None else None
+        self._dataset_facts = tuple(f.clone() for f in facts) if dataset_meta is not None else None
         self.register_buffer("fabricated_index", _fabricated_frames(dataset_meta), persistent=False)
         self.register_buffer("episode_length", _episode_lengths(dataset_meta), persistent=False)
         self._plans_by_task = _read_plans(config.plans) if config.plans else None
@@ -171,8 +174,8 @@ class DexSkillsPolicy(PreTrainedPolicy):
             raise ValueError(f"{model_file} does not fit this dexskills config ({detail}); "
                              "load a checkpoint with the config.json saved beside it") from None
         if policy._dataset_facts is not None:
-            for buffer, fact in zip((policy.skill_duration_s, policy.skill_longest_s, policy.skill_episodes), policy._dataset_facts):
-                buffer.copy_(fact)
+            for name, fact in zip(SKILL_FACTS, policy._dataset_facts, strict=True):
+                getattr(policy, name).copy_(fact)
         return policy
 
     def generate_model_card(self, dataset_repo_id: str, model_type: str, license: str | None, tags: list[str] | None,
@@ -524,7 +527,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
             self._plan_pos = np.zeros(n, dtype=np.int64)
             self._steps_in_skill = np.full(n, -1, dtype=np.int64)  # frames in the executed skill: 0 at this frame
             self._executed = None
-            self._facts = tuple(b.cpu().numpy() for b in (self.skill_duration_s, self.skill_longest_s, self.skill_episodes))
+            self._facts = tuple(getattr(self, name).cpu().numpy() for name in SKILL_FACTS)
         else:
             frame = torch.where(finite[:, None], frame, self._history[:, -1])
             keep = -cfg.input_indices[0]
@@ -576,7 +579,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         those only), NaN elsewhere, where the heads are not consulted and for skills whose head was
         not trained (see the module docstring)."""
         left = np.full(len(skills), np.nan)
-        rows = rows & (self._facts[2][skills] > 0)
+        rows = rows & (self._facts[3][skills] > 0)
         if self.config.termination_left_s is not None and rows.any():
             obs = bank_obs[torch.as_tensor(rows, device=bank_obs.device)]
             left[rows] = self._predicted_time_left(obs, skills[rows]).detach().cpu().numpy()
@@ -599,8 +602,8 @@ class DexSkillsPolicy(PreTrainedPolicy):
         pos = self._plan_pos
         last = np.array([p >= len(plan) - 1 for plan, p in zip(self._plan, pos)])
         elapsed = self._steps_in_skill / cfg.fps + 1e-6  # the durations are float32 seconds of whole frames
-        may_end = ~last & (elapsed >= cfg.min_skill_fraction * self._facts[0][skills])
-        must_end = ~last & (elapsed >= cfg.max_skill_fraction * self._facts[1][skills])
+        may_end = ~last & (elapsed >= cfg.min_skill_fraction * self._facts[1][skills])
+        must_end = ~last & (elapsed >= cfg.max_skill_fraction * self._facts[2][skills])
         time_left = self._time_left_now(bank_obs, skills, may_end & ~must_end)
         for r in np.flatnonzero(may_end | must_end):
             recognised_next = cfg.switch_confidence is not None and recognised[r] == self._plan[r][pos[r] + 1] and confidence[r] >= cfg.switch_confidence
@@ -609,14 +612,14 @@ class DexSkillsPolicy(PreTrainedPolicy):
                 self._advance(r, steps=-1)
 
 
-def _skill_facts(dataset_meta, fps: int) -> tuple[Tensor, Tensor, Tensor]:
-    """Median and longest demonstrated duration (s) and number of episodes of each skill, from
-    episodes whose task is a skill name (durations default to DEFAULT_SKILL_DURATION_S; counts are
-    -1 without metadata)."""
+def _skill_facts(dataset_meta, fps: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+    """Median, shortest and longest demonstrated duration (s) and number of episodes of each
+    skill (`SKILL_FACTS`), from episodes whose task is a skill name (durations default to
+    DEFAULT_SKILL_DURATION_S; counts are -1 without metadata)."""
     durations = torch.full((NUM_SKILLS,), DEFAULT_SKILL_DURATION_S)
-    longest = durations.clone()
+    shortest, longest = durations.clone(), durations.clone()
     if dataset_meta is None or getattr(dataset_meta, "episodes", None) is None:
-        return durations, longest, torch.full((NUM_SKILLS,), -1, dtype=torch.long)
+        return durations, shortest, longest, torch.full((NUM_SKILLS,), -1, dtype=torch.long)
     lengths: dict[int, list[int]] = {}
     for tasks, length in zip(dataset_meta.episodes["tasks"], dataset_meta.episodes["length"]):
         names = [t for t in tasks if t in _SKILL_BY_NAME]
@@ -624,8 +627,8 @@ def _skill_facts(dataset_meta, fps: int) -> tuple[Tensor, Tensor, Tensor]:
             lengths.setdefault(_SKILL_BY_NAME[names[0]], []).append(int(length))
     episodes = torch.zeros(NUM_SKILLS, dtype=torch.long)
     for s, ls in lengths.items():
-        durations[s], longest[s], episodes[s] = float(np.median(ls)) / fps, max(ls) / fps, len(ls)
-    return durations, longest, episodes
+        durations[s], shortest[s], longest[s], episodes[s] = float(np.median(ls)) / fps, min(ls) / fps, max(ls) / fps, len(ls)
+    return durations, shortest, longest, episodes
 
 
 def _episode_lengths(dataset_meta) -> Tensor:
