@@ -208,6 +208,7 @@ def test_fine_tune_keeps_the_scale_floor_and_takes_the_new_datasets_skill_durati
     lengths = list(LeRobotDataset(REPO_ID, root=tuned["dataset"]).meta.episodes["length"])
     assert float(policy.skill_duration_s[REACH]) == pytest.approx(np.median(lengths[0::2]) / 20)
     assert float(policy.skill_longest_s[REACH]) == pytest.approx(max(lengths[0::2]) / 20)
+    assert float(policy.skill_shortest_s[REACH]) == pytest.approx(min(lengths[0::2]) / 20)
     assert float(policy.skill_duration_s[REACH]) > float(load_policy(fresh)[0].skill_duration_s[REACH]) + 0.5
     assert int(policy.train_step) == STEPS + 2
 
