@@ -78,9 +78,10 @@ class PourController(scripted.ScriptedController):
         tilt = float(np.clip(np.arctan2(np.cross([0.0, 0.0, 1.0], mouth_dir) @ self.axis, mouth_dir[2]), 0.0, POUR_TILT))
         progress = max(tilt - c.rest_tilt, 0.0) / (POUR_TILT - c.rest_tilt)
         goal = np.array([*POUR_TARGET, c.carry_height + (c.pour_height - c.carry_height) * progress])
+        mouth = pose[:3] + mouth_dir * c.reach
         # The container is held firmly: a flange step moves the opening by about the same step.
-        action[:3] = self._toward(pose[:3] + mouth_dir * c.reach, goal)
-        if self.phase == "carry" and np.linalg.norm(goal - (pose[:3] + mouth_dir * c.reach)) < 0.02:
+        action[:3] = self._toward(mouth, goal)
+        if self.phase == "carry" and np.linalg.norm(goal - mouth) < 0.02:
             self.phase = "tilt"
         if self.phase == "tilt":
             action[3:6] = self.axis * min(TILT_STEP, POUR_TILT - tilt)
