@@ -19,6 +19,7 @@ import numpy as np
 import pandas as pd
 from lerobot.datasets import LeRobotDataset
 
+from lerobot_dexskills.image_free_saves import image_free_saves
 from lerobot_dexskills.layout import ACTION_NAMES, FEATURE_NAMES, FPS, STATE_NAMES, versioned_features
 from lerobot_dexskills.skills import SKILLS
 
@@ -60,18 +61,19 @@ def write_dataset(root: Path, repo_id: str, episodes: list[EpisodeFrames]) -> Le
     dataset = LeRobotDataset.create(
         repo_id=repo_id, fps=FPS, features=FEATURES, root=root, robot_type=ROBOT_TYPE, use_videos=False, video_backend="pyav"
     )
-    for ep in episodes:
-        state, feats, action = (x.astype(np.float32) for x in (ep.state, ep.features, ep.action))
-        for i in range(len(state)):
-            dataset.add_frame({
-                "observation.state": state[i],
-                "observation.haptic_features": feats[i],
-                "action": action[i],
-                "skill.index": ep.skill_index[i : i + 1],
-                "release.sample_index": ep.sample_index[i : i + 1],
-                "task": ep.tasks[i],
-            })
-        dataset.save_episode()
+    with image_free_saves(dataset):
+        for ep in episodes:
+            state, feats, action = (x.astype(np.float32) for x in (ep.state, ep.features, ep.action))
+            for i in range(len(state)):
+                dataset.add_frame({
+                    "observation.state": state[i],
+                    "observation.haptic_features": feats[i],
+                    "action": action[i],
+                    "skill.index": ep.skill_index[i : i + 1],
+                    "release.sample_index": ep.sample_index[i : i + 1],
+                    "task": ep.tasks[i],
+                })
+            dataset.save_episode()
     dataset.finalize()
     write_subtask_columns(root, {i: ep.segments for i, ep in enumerate(episodes)})
     return dataset

@@ -1,6 +1,6 @@
 """One-shot imitation in simulation, end to end: record -> train -> segment -> execute.
 
-    python examples/closed_loop.py --output DIR [--quick] [--eval-seed-start S] [--episodes N] [--videos K]
+    python examples/closed_loop.py --output DIR [--quick] [--eval-seed-start S] [--episodes N] [--videos K] [--workers K]
 
 1. `dexskills record --tasks skills --action-noise 0.05`: scripted demonstrations of every
    primitive skill the simulator has, on every object and from every start a long-horizon task
@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import shutil
 import time
 from pathlib import Path
@@ -50,7 +51,7 @@ import pandas as pd
 from lerobot_dexskills.cli import main as dexskills
 from lerobot_dexskills.envs.tasks import make_task
 from lerobot_dexskills.evaluation.sim_eval import evaluate_in_sim
-from lerobot_dexskills.recording import record, record_episode, resolve_tasks, task_groups
+from lerobot_dexskills.recording import attempts, record, resolve_tasks, task_groups
 from lerobot_dexskills.segmentation import load_policy, plan_from_labels, plan_min_frames
 from lerobot_dexskills.skills import SKILLS
 from lerobot_dexskills.termination_tuning import REPORT as TUNING_REPORT
@@ -76,18 +77,12 @@ def step(*argv: str) -> None:
         raise SystemExit(rc)
 
 
-def expert_success(tasks: list[str], seeds: range) -> dict[str, float]:
+def expert_success(tasks: list[str], seeds: range, workers: int) -> dict[str, float]:
     """The scripted expert's success per task on `seeds` (fresh resets, same as the policy's)."""
-    from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
-
-    rates = {}
-    for task in tasks:
-        env = DexSkillsSimEnv(task, render_mode=None)
-        try:
-            rates[task] = float(np.mean([record_episode(env, task, s) is not None for s in seeds]))
-        finally:
-            env.close()
-    return rates
+    successes: dict[str, list[bool]] = {task: [] for task in tasks}
+    for task, _, frames in attempts(tasks, seeds, workers=workers):
+        successes[task].append(frames is not None)
+    return {task: float(np.mean(s)) for task, s in successes.items()}
 
 
 def per_skill(rates: dict[str, float]) -> dict[str, float]:
@@ -156,6 +151,8 @@ def main() -> None:
                         "(`dexskills record --action-noise`; 0: the experts' own motion)")
     parser.add_argument("--batch-size", type=int, help="evaluation envs run together (LeRobot's vectorised envs; "
                         "default: all of a task's evaluation episodes at once)")
+    parser.add_argument("--workers", type=int, default=os.cpu_count(), help="processes that simulate recordings, "
+                        "tuning and evaluations (default: one per core; results do not depend on it)")
     args = parser.parse_args()
     out = Path(args.output)
     n_demos = args.episodes or (10 if args.quick else 20)
@@ -174,7 +171,7 @@ def main() -> None:
     t = time.perf_counter()
     primitives = out / "sim" / "primitives"
     result = record(resolve_tasks("skills"), n_demos, TRAIN_SEED, primitives, overwrite=True, held_out=held_out,
-                    action_noise=args.action_noise)
+                    action_noise=args.action_noise, workers=args.workers)
     timings["record"] = time.perf_counter() - t
     t = time.perf_counter()
     train_dir = out / "train"
@@ -186,7 +183,7 @@ def main() -> None:
     ckpt = out / "tuned"
     step("tune-termination", "--policy", str(train_dir / "checkpoints" / "last" / "pretrained_model"), "--output", str(ckpt),
          "--episodes", str(n_tune), "--seed", str(TUNE_SEED), "--held-out-seeds", f"{held_out.start}:{held_out.stop}",
-         "--batch-size", str(n_tune), "--overwrite")
+         "--batch-size", str(n_tune), "--workers", str(args.workers), "--overwrite")
     timings["tune termination"] = time.perf_counter() - t
 
     results: dict = {"methods": {}, "per_skill": {}, "segmentation": None, "seeds": {
@@ -197,11 +194,11 @@ def main() -> None:
     if long_horizon:
         t = time.perf_counter()
         dev, demos = out / "sim" / "development", out / "sim" / "demonstrations"
-        record(long_horizon, DEMO_ATTEMPTS, DEV_SEED, dev, overwrite=True, held_out=eval_seeds)
+        record(long_horizon, DEMO_ATTEMPTS, DEV_SEED, dev, overwrite=True, held_out=eval_seeds, workers=args.workers)
         shutil.rmtree(out / "segmentation_dev", ignore_errors=True)
         decoder, dev_scores = choose_decoder(ckpt, dev, out / "segmentation_dev")
         results["decoder"] = {"chosen": decoder, "development": dev_scores, "development_seeds": DEV_SEED}
-        record(long_horizon, DEMO_ATTEMPTS, DEMO_SEED, demos, overwrite=True, held_out=eval_seeds)
+        record(long_horizon, DEMO_ATTEMPTS, DEMO_SEED, demos, overwrite=True, held_out=eval_seeds, workers=args.workers)
         first = first_demonstrations(demos)  # task description -> episode index: the one demonstration
         seg = out / "segmentation"
         shutil.rmtree(seg, ignore_errors=True)
@@ -219,7 +216,8 @@ def main() -> None:
             t = time.perf_counter()
             tasks = long_horizon if plans == "oracle" else demonstrated
             res = evaluate_in_sim(ckpt, tasks, n_episodes=n_eval, start_seed=eval_seeds.start, output=out / "eval" / name,
-                                  batch_size=batch, policy_overrides={"mode": "plan", "transition": transition, "plans": str(plan_files[plans])})
+                                  batch_size=batch, workers=args.workers,
+                                  policy_overrides={"mode": "plan", "transition": transition, "plans": str(plan_files[plans])})
             per_task = {t_: res["per_task"].get(t_, 0.0) for t_ in long_horizon}  # no demonstration: no plan, no success
             results["methods"][name] = {"per_task": per_task, "mean": float(np.mean(list(per_task.values())))}
             timings[name] = time.perf_counter() - t
@@ -232,8 +230,8 @@ def main() -> None:
 
     t = time.perf_counter()
     bank = evaluate_in_sim(ckpt, skills, n_episodes=n_eval, start_seed=eval_seeds.start, output=out / "eval" / "skills_alone",
-                           batch_size=batch, policy_overrides={"mode": "plan", "transition": "auto"})
-    expert = expert_success(skills, eval_seeds)
+                           batch_size=batch, workers=args.workers, policy_overrides={"mode": "plan", "transition": "auto"})
+    expert = expert_success(skills, eval_seeds, args.workers)
     results["per_primitive_task"] = {"bank": bank["per_task"], "expert": expert}
     results["per_skill"] = {who: per_skill(rates) for who, rates in results["per_primitive_task"].items()}
     timings["skills alone (bank + expert)"] = time.perf_counter() - t

@@ -62,7 +62,7 @@ def _record(args: argparse.Namespace) -> int:
     held_out = parse_seed_range(args.held_out_seeds) if args.held_out_seeds else None
     try:
         result = record(tasks, args.episodes, args.seed, Path(args.output), overwrite=args.overwrite, held_out=held_out,
-                        action_noise=args.action_noise)
+                        action_noise=args.action_noise, workers=args.workers)
     except RecordingInterrupted as exc:
         if args.summary and exc.result is not None:
             write_summary(args.summary, exc.result)
@@ -115,7 +115,7 @@ def _tune_termination(args: argparse.Namespace) -> int:
 
     result = tune_termination(args.policy, args.output, tasks=resolve_tasks(args.tasks), n_episodes=args.episodes,
                               start_seed=args.seed, held_out=parse_seed_range(args.held_out_seeds) if args.held_out_seeds else None,
-                              batch_size=args.batch_size, steps=args.steps, overwrite=args.overwrite)
+                              batch_size=args.batch_size, steps=args.steps, overwrite=args.overwrite, workers=args.workers)
     before, after = result.report["before"]["held_out"], result.report["after"]["held_out"]
     print(f"bank success over {len(result.bank_success)} primitive tasks: {sum(result.bank_success.values()) / len(result.bank_success):.2f}")
     for name, s in (("before", before), ("after", after)):
@@ -165,6 +165,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--action-noise", type=float, default=0.0, metavar="F",
                    help="perturb the experts' flange motion (std F x its per-step caps, the start's experts included) "
                         "and label each frame with the expert's own action: demonstrations of recovering (DART)")
+    p.add_argument("--workers", type=int, default=1, metavar="K",
+                   help="simulate the attempts in K processes (one per core; the dataset does not depend on K)")
     p.set_defaults(func=_record)
 
     p = sub.add_parser("push", help="push a converted dataset to the Hugging Face Hub")
@@ -224,6 +226,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch-size", type=int, default=10, help="envs run together (LeRobot's vectorised envs)")
     p.add_argument("--steps", type=int, default=1000, help="optimiser steps of the fine-tuning")
     p.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it is a previous output")
+    p.add_argument("--workers", type=int, default=1, metavar="K", help="run the tasks in K processes (one per core)")
     p.set_defaults(func=_tune_termination)
 
     p = sub.add_parser("ur-recover", help="bring the UR5 out of a protective stop (explicit, never automatic)",

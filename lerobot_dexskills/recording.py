@@ -5,7 +5,9 @@ Episode k of a task runs the task's expert (`Task.expert()`) on a fresh `reset(s
 for at most the task's `episode_length` steps; an attempt whose `is_success` never turns
 true is counted and discarded, never written. Frames go straight through
 `LeRobotDataset.create` / `add_frame` / `save_episode` (LeRobot's `record_loop` sleeps to
-keep real time), with the env's feature extractor reset by every `reset()`. Per frame:
+keep real time), with the env's feature extractor reset by every `reset()`; with `workers` > 1
+the attempts are simulated by that many processes and written by this one, in the same order
+(the same dataset). Per frame:
 `observation.state` (27), `observation.haptic_features` (83), `observation.environment_state`
 (14), `observation.skills_done` (1), `action` (18: what the robot sent, after its safety
 limits; with `action_noise` the expert's action as the safety would have sent it, while the
@@ -25,6 +27,7 @@ from __future__ import annotations
 import contextlib
 import json
 import logging
+import multiprocessing
 import os
 import time
 from collections.abc import Iterator
@@ -40,6 +43,7 @@ from conversions.card import card_kwargs, write_card
 from lerobot_dexskills.atomic_output import atomic_output
 from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
 from lerobot_dexskills.envs.tasks import TASKS
+from lerobot_dexskills.image_free_saves import image_free_saves
 from lerobot_dexskills.layout import FEATURE_LAYOUT_VERSION, FEATURE_NAMES, FPS, STATE_NAMES, versioned_features
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS, ur5_allegro
 from lerobot_dexskills.skills import skill
@@ -166,15 +170,61 @@ def record_episode(env: DexSkillsSimEnv, task: str, seed: int, action_noise: flo
     return None
 
 
+_ENV: DexSkillsSimEnv | None = None  # per process: the env of the task this process simulated last
+
+
+def _attempt(job: tuple[str, int, float]) -> list[dict] | None:
+    """`record_episode` of one (task, seed, action_noise), on this process's env of the task
+    (built when the task changes; `reset(seed)` depends on nothing that ran before)."""
+    global _ENV
+    task, seed, action_noise = job
+    if _ENV is None or _ENV.task != task:
+        close_attempt_env()
+        _ENV = DexSkillsSimEnv(task, render_mode=None)
+    with quiet_robot():
+        return record_episode(_ENV, task, seed, action_noise)
+
+
+def close_attempt_env() -> None:
+    global _ENV
+    if _ENV is not None:
+        _ENV.close()
+        _ENV = None
+
+
+def attempts(tasks: list[str], seeds: range, action_noise: float = 0.0, workers: int = 1
+             ) -> Iterator[tuple[str, int, list[dict] | None]]:
+    """(task, seed, frames or None) of every attempt, tasks in order and each task's seeds in
+    order, simulated by `workers` processes (1: this one). The result does not depend on
+    `workers`: each attempt is a fresh `reset(seed)`; the processes run consecutive attempts
+    of one task on one env (`imap`, a chunk per task) and hand them back in order."""
+    jobs = [(task, s, action_noise) for task in tasks for s in seeds]
+    if workers <= 1:
+        try:
+            for job in jobs:
+                yield job[0], job[1], _attempt(job)
+        finally:
+            close_attempt_env()
+        return
+    context = multiprocessing.get_context("forkserver")
+    context.set_forkserver_preload([__name__])  # each worker starts with this module (and MuJoCo, LeRobot) imported
+    with context.Pool(workers) as pool:
+        for job, frames in zip(jobs, pool.imap(_attempt, jobs, chunksize=len(seeds)), strict=True):
+            yield job[0], job[1], frames
+
+
 def record(tasks: list[str], episodes: int, seed: int, output: Path | str, *, overwrite: bool = False,
            held_out: range | None = None, repo_id: str = "local/dexskills_sim", progress: bool = True,
-           action_noise: float = 0.0) -> RecordingResult:
-    """Record `episodes` attempts of each task into the dataset root `output` (module docstring)."""
+           action_noise: float = 0.0, workers: int = 1) -> RecordingResult:
+    """Record `episodes` attempts of each task into the dataset root `output` (module docstring),
+    simulated by `workers` processes (the dataset is the same for any number)."""
     seeds = check_seeds(seed, episodes, held_out)
     if not 0.0 <= action_noise < 1.0:
         raise ValueError(f"--action-noise is a fraction of the per-step caps in [0, 1), got {action_noise}")
+    if workers < 1:
+        raise ValueError(f"--workers must be >= 1, got {workers}")
     with quiet_robot():
-        return _record(tasks, seeds, output, overwrite, held_out, repo_id, progress, action_noise)
+        return _record(tasks, seeds, output, overwrite, held_out, repo_id, progress, action_noise, workers)
 
 
 @contextlib.contextmanager
@@ -191,7 +241,7 @@ def quiet_robot() -> Iterator[None]:
 
 
 def _record(tasks: list[str], seeds: range, output: Path | str, overwrite: bool, held_out: range | None, repo_id: str,
-            progress: bool, action_noise: float) -> RecordingResult:
+            progress: bool, action_noise: float, workers: int) -> RecordingResult:
     episodes = len(seeds)
     counts = {t: {"attempts": 0, "successes": 0} for t in tasks}
     start, interrupted, frames = time.perf_counter(), False, 0
@@ -201,22 +251,17 @@ def _record(tasks: list[str], seeds: range, output: Path | str, overwrite: bool,
                                         use_videos=False)  # fmt: skip
         bar = tqdm(total=len(tasks) * episodes, desc="recording", unit="attempt", disable=not progress)
         try:
-            for task in tasks:
-                env = DexSkillsSimEnv(task, render_mode=None)
-                try:
-                    for s in seeds:
-                        demo = record_episode(env, task, s, action_noise)
-                        counts[task]["attempts"] += 1
-                        if demo is not None:
-                            for frame in demo:
-                                dataset.add_frame(frame)
-                            dataset.save_episode()
-                            counts[task]["successes"] += 1
-                            frames += len(demo)
-                        bar.update()
-                        bar.set_postfix(task=task, demos=dataset.num_episodes)
-                finally:
-                    env.close()
+            with image_free_saves(dataset):
+                for task, _, demo in attempts(tasks, seeds, action_noise, workers):
+                    counts[task]["attempts"] += 1
+                    if demo is not None:
+                        for frame in demo:
+                            dataset.add_frame(frame)
+                        dataset.save_episode()
+                        counts[task]["successes"] += 1
+                        frames += len(demo)
+                    bar.update()
+                    bar.set_postfix(task=task, demos=dataset.num_episodes)
         except (KeyboardInterrupt, SystemExit):
             interrupted = True
             dataset.clear_episode_buffer()

@@ -59,11 +59,12 @@ class Rollouts:
 
 
 def bank_rollouts(policy_path: str | Path, tasks: list[str], *, n_episodes: int, start_seed: int, batch_size: int,
-                  fps: int) -> tuple[Rollouts, dict[str, float]]:
-    """The bank on each primitive task in `tasks`, n_episodes from `start_seed`, and its success per task."""
+                  fps: int, workers: int = 1) -> tuple[Rollouts, dict[str, float]]:
+    """The bank on each primitive task in `tasks`, n_episodes from `start_seed` (in `workers`
+    processes), and its success per task."""
     with tempfile.TemporaryDirectory() as tmp:
         res = evaluate_in_sim(policy_path, tasks, n_episodes=n_episodes, start_seed=start_seed, output=tmp,
-                              batch_size=batch_size, trace_inputs=True)
+                              batch_size=batch_size, trace_inputs=True, workers=workers)
     parts = []
     for e, (trace, x) in enumerate(zip(res["episodes"], res["inputs"])):
         steps = len(x)
@@ -135,10 +136,11 @@ class TuningResult:
 
 def tune_termination(policy_path: str | Path, output: str | Path, *, tasks: list[str], n_episodes: int, start_seed: int,
                      held_out: range | None = None, batch_size: int = 10, steps: int = 1000, lr: float = 1e-3,
-                     overwrite: bool = False) -> TuningResult:
+                     overwrite: bool = False, workers: int = 1) -> TuningResult:
     """Write at `output` a copy of the checkpoint at `policy_path` whose termination heads are
     refit on the bank's rollouts of the primitive `tasks` on seeds start_seed.. (refused where
-    they meet `held_out`, the evaluation's); see the module docstring. Atomic."""
+    they meet `held_out`, the evaluation's; simulated in `workers` processes); see the module
+    docstring. Atomic."""
     from lerobot_dexskills.segmentation import load_policy
 
     check_seeds(start_seed, n_episodes, held_out)
@@ -151,7 +153,7 @@ def tune_termination(policy_path: str | Path, output: str | Path, *, tasks: list
         if policy.config.termination_left_s is None:
             raise ValueError(f"{policy_path}: termination_left_s is None (the heads are not consulted); nothing to tune")
         rollouts, success = bank_rollouts(policy_path, tasks, n_episodes=n_episodes, start_seed=start_seed,
-                                          batch_size=batch_size, fps=policy.config.fps)
+                                          batch_size=batch_size, fps=policy.config.fps, workers=workers)
         report = fit_heads(policy, rollouts, steps=steps, lr=lr, batch_size=1024)
         report |= {"policy": str(policy_path), "tasks": tasks, "episodes_per_task": n_episodes,
                    "seeds": [start_seed, start_seed + n_episodes], "held_out_seeds": [held_out.start, held_out.stop] if held_out else None,

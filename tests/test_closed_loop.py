@@ -76,6 +76,23 @@ def test_lerobot_eval_loop_and_the_per_skill_file_agree(checkpoint, tmp_path):
     assert info["overall"]["n_episodes"] == 6
 
 
+def test_workers_share_the_tasks_with_the_same_results(checkpoint, tmp_path):
+    """Two processes, a task at a time: the same episodes, per-skill file and LeRobot info (its
+    overall recomputed over every episode) as one `eval_policy_all` over both tasks."""
+    infos, traces = [], []
+    for workers in (1, 2):
+        out = tmp_path / str(workers)
+        evaluate_in_sim(checkpoint, SKILLS, n_episodes=2, start_seed=410, output=out, batch_size=2, workers=workers,
+                        policy_overrides={"mode": "plan", "transition": "auto"})
+        infos.append(json.loads((out / "eval_info.json").read_text()))
+        traces.append(json.loads((out / "skills.json").read_text()))
+    one, two = infos
+    assert traces[0] == traces[1] and one["per_task"] == two["per_task"] and one["per_group"] == two["per_group"]
+    timing = ("eval_s", "eval_ep_s")
+    assert {k: v for k, v in one["overall"].items() if k not in timing} == {k: v for k, v in two["overall"].items() if k not in timing}
+    assert set(one["overall"]) == set(two["overall"]) and two["overall"]["n_episodes"] == 4
+
+
 def test_a_rendered_run_writes_lerobots_videos(checkpoint, tmp_path):
     res = evaluate_in_sim(checkpoint, SKILLS[:1], n_episodes=1, start_seed=400, output=tmp_path, videos=1,
                           policy_overrides={"mode": "plan", "transition": "auto"})

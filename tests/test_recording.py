@@ -54,6 +54,17 @@ def test_same_seed_same_demonstration(recorded, tmp_path):
     np.testing.assert_array_equal(b[3]["action"].numpy(), a[3]["action"].numpy())
 
 
+def test_workers_record_the_same_dataset(recorded, tmp_path):
+    """Two processes simulate the attempts, this one writes them: the dataset of one process."""
+    assert main(["record", "--tasks", "reach,grasp", "--episodes", "2", "--seed", "100", "--output", str(tmp_path / "w2"),
+                 "--workers", "2"]) == 0
+    a = LeRobotDataset("local/dexskills_sim", root=recorded / "out")
+    b = LeRobotDataset("local/dexskills_sim", root=tmp_path / "w2")
+    assert b.meta.total_frames == a.meta.total_frames and list(b.meta.episodes["tasks"]) == list(a.meta.episodes["tasks"])
+    for key in ("observation.state", "observation.haptic_features", "action", "skill.index", "observation.environment_state"):
+        np.testing.assert_array_equal(np.stack(b.hf_dataset[key]), np.stack(a.hf_dataset[key]), err_msg=key)
+
+
 def test_failed_attempts_are_counted_not_recorded(tmp_path, monkeypatch):
     real = recording.record_episode
     monkeypatch.setattr(recording, "record_episode", lambda env, task, seed, *a: None if seed == 1 else real(env, task, seed, *a))

@@ -18,6 +18,8 @@ Faults (non-finite observations held by the policy) are counted per episode.
 from __future__ import annotations
 
 import json
+import multiprocessing
+import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -26,6 +28,8 @@ import torch
 
 from lerobot.utils.constants import OBS_ENV_STATE
 
+from lerobot_dexskills.envs.tasks import make_task
+from lerobot_dexskills.layout import FPS
 from lerobot_dexskills.policies.dexskills.configuration_dexskills import SKILLS_DONE
 from lerobot_dexskills.skills import SKILLS
 
@@ -124,43 +128,31 @@ def _episode_trace(task: str, seed: int, plan: list[int], skills: np.ndarray, do
 
 def evaluate_in_sim(policy_path: str | Path, tasks: list[str], *, n_episodes: int, start_seed: int, output: str | Path,
                     batch_size: int = 1, policy_overrides: dict | None = None, videos: int = 0,
-                    trace_inputs: bool = False) -> dict:
+                    trace_inputs: bool = False, workers: int = 1) -> dict:
     """Evaluate the policy at `policy_path` on `tasks` (`dexskills_sim` names), n_episodes per task
-    on seeds start_seed.., in one `eval_policy_all` call: writes OUTPUT/eval_info.json (LeRobot's,
-    unchanged) and OUTPUT/skills.json, and returns {"per_task": {task: success rate}, "mean": rate,
-    "episodes": [EpisodeTrace as dict]}. `policy_overrides` are config fields (`{"transition": "oracle"}`).
+    on seeds start_seed..: writes OUTPUT/eval_info.json (LeRobot's) and OUTPUT/skills.json, and
+    returns {"per_task": {task: success rate}, "mean": rate, "episodes": [EpisodeTrace as dict]}.
+    `policy_overrides` are config fields (`{"transition": "oracle"}`).
     `videos`: episodes per task LeRobot renders into OUTPUT/videos (0: rendering off, ~70 ms a frame).
     `trace_inputs` (a dexskills policy): the result also has "inputs", per episode the skill bank's
-    inputs at each of its steps [steps, bank_in] (not written to skills.json)."""
-    from lerobot.configs.policies import PreTrainedConfig
-    from lerobot.envs.factory import make_env, make_env_pre_post_processors
-    from lerobot.envs.utils import close_envs
-    from lerobot.policies.factory import make_policy, make_pre_post_processors
-    from lerobot.scripts.lerobot_eval import eval_policy_all
-
-    from lerobot_dexskills.envs.configs import DexSkillsSimEnvConfig
-    from lerobot_dexskills.envs.tasks import make_task
-    from lerobot_dexskills.recording import quiet_robot
-
+    inputs at each of its steps [steps, bank_in] (not written to skills.json).
+    `workers` > 1: the tasks are shared among that many processes, each running `eval_policy_all`
+    on one task at a time with its own policy (a task's episodes never depend on another task's);
+    their infos are joined in task order into one of the same schema (`_joined_info`)."""
     output = Path(output)
     output.mkdir(parents=True, exist_ok=True)
-    env_cfg = DexSkillsSimEnvConfig(task=",".join(tasks))
-    policy_cfg = PreTrainedConfig.from_pretrained(policy_path, cli_overrides=[f"--{k}={'null' if v is None else v}" for k, v in (policy_overrides or {}).items()])
-    policy_cfg.pretrained_path, policy_cfg.device = Path(policy_path), "cpu"
-    envs = make_env(env_cfg, n_envs=batch_size)
-    policy = make_policy(cfg=policy_cfg, env_cfg=env_cfg)
-    preprocessor, postprocessor = make_pre_post_processors(policy_cfg=policy_cfg, pretrained_path=str(policy_path),
-                                                           preprocessor_overrides={"device_processor": {"device": "cpu"}})
-    env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy_cfg)
-    tracer = _Tracer(policy, inputs=trace_inputs)
-    try:
-        with torch.no_grad(), quiet_robot():  # tasks run one after the other, in order (max_parallel_tasks=1)
-            info = eval_policy_all(envs, policy, env_pre, env_post, preprocessor, postprocessor, n_episodes,
-                                   max_episodes_rendered=videos, videos_dir=output / "videos" if videos else None,
-                                   start_seed=start_seed)
-    finally:
-        tracer.detach()
-        close_envs(envs)
+    videos_dir = output / "videos" if videos else None
+    args = (str(policy_path), n_episodes, start_seed, batch_size, policy_overrides or {}, videos, videos_dir, trace_inputs)
+    if workers <= 1:
+        info, rollouts = _evaluate(tasks, *args)
+    else:
+        context = multiprocessing.get_context("forkserver")
+        context.set_forkserver_preload([__name__])
+        started = time.time()
+        with context.Pool(min(workers, len(tasks))) as pool:
+            parts = pool.starmap(_evaluate, [([task], *args) for task in tasks], chunksize=1)
+        info = _joined_info([p[0] for p in parts], time.time() - started)
+        rollouts = [r for p in parts for r in p[1]]
     rollouts_per_task = -(-n_episodes // batch_size)
     episodes, inputs, rates = [], [], {}
     for i, task_info in enumerate(info["per_task"]):
@@ -168,12 +160,12 @@ def evaluate_in_sim(policy_path: str | Path, tasks: list[str], *, n_episodes: in
         rates[task] = float(np.mean(successes))
         plan = _env_plan(make_task(task))
         k = 0
-        for log in tracer.rollouts[i * rollouts_per_task : (i + 1) * rollouts_per_task]:
+        for log in rollouts[i * rollouts_per_task : (i + 1) * rollouts_per_task]:
             skills, done, faults, start = (np.asarray(log[x]) for x in ("skill", "done", "faults", "start"))
             for row in range(skills.shape[1]):
                 if k < n_episodes:
                     episodes.append(asdict(_episode_trace(task, start_seed + k, plan, skills[:, row], done[:, row],
-                                                          faults[:, row], start[:, row], bool(successes[k]), env_cfg.fps)))
+                                                          faults[:, row], start[:, row], bool(successes[k]), FPS)))
                     if trace_inputs:
                         inputs.append(np.asarray(log["inputs"])[: episodes[-1]["steps"], row])
                 k += 1
@@ -181,6 +173,53 @@ def evaluate_in_sim(policy_path: str | Path, tasks: list[str], *, n_episodes: in
     (output / "skills.json").write_text(json.dumps({"episodes": episodes}, indent=2))
     result = {"per_task": rates, "mean": float(np.mean(list(rates.values()))), "episodes": episodes}
     return result | {"inputs": inputs} if trace_inputs else result
+
+
+def _evaluate(tasks: list[str], policy_path: str, n_episodes: int, start_seed: int, batch_size: int,
+              policy_overrides: dict, videos: int, videos_dir: Path | None, trace_inputs: bool) -> tuple[dict, list[dict]]:
+    """LeRobot's `eval_policy_all` on `tasks` in this process, envs, policy and processors built as
+    `lerobot-eval` builds them: its info and the tracer's rollouts."""
+    from lerobot.configs.policies import PreTrainedConfig
+    from lerobot.envs.factory import make_env, make_env_pre_post_processors
+    from lerobot.envs.utils import close_envs
+    from lerobot.policies.factory import make_policy, make_pre_post_processors
+    from lerobot.scripts.lerobot_eval import eval_policy_all
+
+    from lerobot_dexskills.envs.configs import DexSkillsSimEnvConfig
+    from lerobot_dexskills.recording import quiet_robot
+
+    env_cfg = DexSkillsSimEnvConfig(task=",".join(tasks))
+    policy_cfg = PreTrainedConfig.from_pretrained(policy_path, cli_overrides=[f"--{k}={'null' if v is None else v}" for k, v in policy_overrides.items()])
+    policy_cfg.pretrained_path, policy_cfg.device = Path(policy_path), "cpu"
+    envs = make_env(env_cfg, n_envs=batch_size)
+    policy = make_policy(cfg=policy_cfg, env_cfg=env_cfg)
+    preprocessor, postprocessor = make_pre_post_processors(policy_cfg=policy_cfg, pretrained_path=policy_path,
+                                                           preprocessor_overrides={"device_processor": {"device": "cpu"}})
+    env_pre, env_post = make_env_pre_post_processors(env_cfg=env_cfg, policy_cfg=policy_cfg)
+    tracer = _Tracer(policy, inputs=trace_inputs)
+    try:
+        with torch.no_grad(), quiet_robot():  # tasks run one after the other, in order (max_parallel_tasks=1)
+            info = eval_policy_all(envs, policy, env_pre, env_post, preprocessor, postprocessor, n_episodes,
+                                   max_episodes_rendered=videos, videos_dir=videos_dir, start_seed=start_seed)
+    finally:
+        tracer.detach()
+        close_envs(envs)
+    return info, tracer.rollouts
+
+
+def _joined_info(infos: list[dict], seconds: float) -> dict:
+    """One `eval_policy_all` info from the infos of single-task runs (each task its own group), in
+    its schema: per-task and per-group entries as they are, "overall" over every episode as
+    `eval_policy_all` aggregates it (NaN-ignoring means, success in percent), timed over `seconds`."""
+    per_task = [t for info in infos for t in info["per_task"]]
+    pooled = {k: [x for t in per_task for x in t["metrics"].get(k) or []] for k in ("sum_rewards", "max_rewards", "successes")}
+    paths = {k: [p for info in infos for p in info["overall"].get(k, [])] for k in ("video_paths", "predicted_video_paths")}
+    mean = lambda xs: float(np.nanmean(np.asarray(xs, dtype=float))) if xs else float("nan")  # noqa: E731
+    n = len(pooled["sum_rewards"])
+    overall = {"avg_sum_reward": mean(pooled["sum_rewards"]), "avg_max_reward": mean(pooled["max_rewards"]),
+               "pc_success": mean(pooled["successes"]) * 100 if pooled["successes"] else float("nan"), "n_episodes": n,
+               "eval_s": seconds, "eval_ep_s": seconds / max(1, n), **paths}
+    return {"per_task": per_task, "per_group": {g: v for info in infos for g, v in info["per_group"].items()}, "overall": overall}
 
 
 def _env_plan(task) -> list[int]:
