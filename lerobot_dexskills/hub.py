@@ -53,20 +53,31 @@ def pull_dataset(repo_id: str, root: Path) -> LeRobotDataset:
 
 
 def push_policy(path: Path, repo_id: str, *, private: bool | None = None) -> str:
-    """Upload a saved dexskills policy (weights, config, train config, processors, card) as `repo_id`."""
+    """Upload a saved dexskills policy (weights, config, train config, processors, card) as
+    `repo_id` in one commit: the checkpoint folder as saved, plus the card, so a failed push
+    leaves the Hub repo as it was (never weights without their processors)."""
+    import shutil
+    import tempfile
+
+    from huggingface_hub import HfApi
     from lerobot.configs.train import TrainPipelineConfig
-    from lerobot.processor import PolicyProcessorPipeline
 
     from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy
 
     path = Path(path)
-    policy = DexSkillsPolicy.from_pretrained(path)
-    policy.config.repo_id, policy.config.private = repo_id, private
+    policy = DexSkillsPolicy.from_pretrained(path)  # refuses anything but a complete dexskills checkpoint
     cfg = TrainPipelineConfig.from_pretrained(path)
     try:
-        policy.push_model_to_hub(cfg)
-        for name in ("policy_preprocessor", "policy_postprocessor"):
-            PolicyProcessorPipeline.from_pretrained(path, config_filename=f"{name}.json").push_to_hub(repo_id)
+        api = HfApi()
+        repo = api.create_repo(repo_id=repo_id, private=private, exist_ok=True).repo_id
+        with tempfile.TemporaryDirectory() as tmp:
+            staged = Path(tmp) / "policy"
+            shutil.copytree(path, staged)
+            card = policy.generate_model_card(cfg.dataset.repo_id, policy.config.type, policy.config.license,
+                                              policy.config.tags, cfg=cfg)
+            card.save(str(staged / "README.md"))
+            api.upload_folder(repo_id=repo, repo_type="model", folder_path=staged,
+                              commit_message="Upload dexskills policy: weights, config, train config, processors, card")
     except _HUB_ERRORS as exc:
         raise HubError(f"could not push the policy {path} to the Hub as {repo_id}: {_explain(exc)}; the local checkpoint is intact") from None
     return f"https://huggingface.co/{repo_id}"

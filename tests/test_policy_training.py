@@ -10,6 +10,7 @@ import os
 import subprocess
 import sys
 from pathlib import Path
+from types import SimpleNamespace
 
 import pandas as pd
 import pytest
@@ -139,6 +140,35 @@ def test_policy_card_and_offline_push(trained, monkeypatch, capsys):
     err = capsys.readouterr().err
     assert "could not push the policy" in err and "HF_HUB_OFFLINE" in err and "local checkpoint is intact" in err
     assert sorted(p.name for p in ckpt.iterdir()) == before
+
+
+def test_policy_push_is_one_commit_of_the_whole_checkpoint(trained, monkeypatch):
+    """Online, the Hub gets one commit holding weights, configs, both processors and the card;
+    a refused commit is one HubError and nothing else was committed."""
+    import httpx
+    from huggingface_hub import HfApi, ModelCard
+    from huggingface_hub.errors import HfHubHTTPError
+
+    from lerobot_dexskills.hub import HubError, push_policy
+
+    ckpt = trained / "checkpoints" / "last" / "pretrained_model"
+    commits = []
+
+    def upload_folder(self, *, repo_id, folder_path, **kwargs):
+        commits.append((repo_id, sorted(p.name for p in Path(folder_path).iterdir())))
+        if repo_id == "someone/refused":
+            raise HfHubHTTPError("403 Forbidden", response=httpx.Response(403, request=httpx.Request("POST", "https://huggingface.co")))
+
+    monkeypatch.setattr(ModelCard, "validate", lambda self, *a, **k: None)
+    monkeypatch.setattr(HfApi, "create_repo", lambda self, repo_id, **k: SimpleNamespace(repo_id=repo_id))
+    monkeypatch.setattr(HfApi, "upload_folder", upload_folder)
+    assert push_policy(ckpt, "someone/dexskills") == "https://huggingface.co/someone/dexskills"
+    [(repo, files)] = commits
+    assert repo == "someone/dexskills" and files == sorted([*(p.name for p in ckpt.iterdir()), "README.md"])
+    assert {"model.safetensors", "config.json", "train_config.json", "policy_preprocessor.json", "policy_postprocessor.json"} <= set(files)
+    with pytest.raises(HubError, match="403 Forbidden"):
+        push_policy(ckpt, "someone/refused")
+    assert len(commits) == 2
 
 
 def test_reproduce_table_quick(any_converted, tmp_path):
