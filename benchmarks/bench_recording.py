@@ -2,9 +2,11 @@
 
 Per task: N attempts recorded into a fresh dataset (simulation, feature extraction and LeRobot's
 `add_frame` / `save_episode` / `finalize` included), and the same attempts simulated without
-writing, so the table shows where the time goes. Real time is 20 frames/s.
+writing, so the table shows where the time goes. Real time is 20 frames/s. With `--workers K`,
+a last row records every task into one dataset with K worker processes (`dexskills record
+--workers K`: one core each).
 
-    OMP_NUM_THREADS=1 python benchmarks/bench_recording.py [--episodes 10] [--tasks skills]
+    OMP_NUM_THREADS=1 python benchmarks/bench_recording.py [--episodes 10] [--tasks skills] [--workers 2]
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--episodes", type=int, default=10)
     parser.add_argument("--tasks", default="skills")
+    parser.add_argument("--workers", type=int, default=0, help="also record every task at once in K processes")
     args = parser.parse_args()
     datasets.disable_progress_bars()
     rows = ["| task | demos / attempts | frames | record (s) | frames/s | × real time | sim only frames/s |",
@@ -47,6 +50,13 @@ def main() -> None:
         total_frames += result.frames
         total_s += result.seconds
     rows.append(f"| all | | {int(total_frames)} | {total_s:.2f} | {total_frames / total_s:.0f} | {total_frames / total_s / FPS:.1f} | |")
+    if args.workers:
+        with tempfile.TemporaryDirectory() as tmp:
+            result = record(resolve_tasks(args.tasks), args.episodes, 0, Path(tmp) / "out", progress=False, workers=args.workers)
+        rate = result.frames / result.seconds
+        kept = sum(c["successes"] for c in result.counts.values())
+        rows.append(f"| all, {args.workers} workers | {kept} / {len(result.counts) * args.episodes} | {result.frames} "
+                    f"| {result.seconds:.2f} | {rate:.0f} | {rate / FPS:.1f} | |")
     print("\n".join(rows))
 
 
