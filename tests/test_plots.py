@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from lerobot_dexskills.evaluation.plots import plot_confusion, plot_timeline, plot_tsne
+from lerobot_dexskills.skills import SKILLS
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -26,11 +27,35 @@ def sequences() -> tuple[np.ndarray, np.ndarray]:
     return y_true, y_pred
 
 
+def _bar_skills(pixels: np.ndarray, row: int) -> list[int]:
+    """The skills whose colours a pixel row crosses, in order (runs of >= 3 pixels)."""
+    colours = {tuple(int(c[i : i + 2], 16) for i in (1, 3, 5)): s.index for s in SKILLS for c in [s.color]}
+    seen = [colours.get(tuple(p)) for p in pixels[row]]
+    out = []
+    for value, start in ((v, i) for i, v in enumerate(seen) if v is not None and (i == 0 or seen[i - 1] != v)):
+        if seen[start : start + 3] == [value] * 3 and (not out or out[-1] != value):
+            out.append(value)
+    return out
+
+
 def test_timeline_png(tmp_path):
+    """Two bars, ground truth above prediction, each crossing its skills' colours in time order."""
+    from matplotlib.image import imread
+
+    from lerobot_dexskills.evaluation._labels import runs
+
     y_true, y_pred = sequences()
     out = plot_timeline(y_true, y_pred, tmp_path / "sub" / "timeline.png", title="LH_1", fps=20)
     width, height = png_size(out)
     assert 800 <= width <= 2500 and 150 <= height <= 800
+    pixels = np.round(imread(out)[..., :3] * 255).astype(int)
+    first = tuple(int(SKILLS[0].color[i : i + 2], 16) for i in (1, 3, 5))
+    bar_rows = np.flatnonzero((pixels == first).all(-1).sum(1) > 0.05 * width)  # rows through a long skill-0 run
+    bands = np.split(bar_rows, np.flatnonzero(np.diff(bar_rows) > 1) + 1)
+    assert len(bands) == 2, [b[[0, -1]] for b in bands]
+    for band, labels in zip(bands, (y_true, y_pred)):
+        values = runs(labels)[0]
+        assert _bar_skills(pixels, int(np.median(band))) == [int(v) for v in values if v >= 0]
 
 
 def test_confusion_png(tmp_path):
