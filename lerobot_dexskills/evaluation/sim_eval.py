@@ -149,7 +149,10 @@ def evaluate_in_sim(policy_path: str | Path, tasks: list[str], *, n_episodes: in
         context = multiprocessing.get_context("forkserver")
         context.set_forkserver_preload([__name__])
         started = time.time()
-        with context.Pool(min(workers, len(tasks))) as pool:
+        # One torch thread per worker: K workers with torch's default threads each oversubscribe
+        # the cores, and the policy's small matmuls then wait on each other (measured: 6
+        # long-horizon tasks 99.7 s with 2 workers so, 27.0 s with one thread each).
+        with context.Pool(min(workers, len(tasks)), initializer=torch.set_num_threads, initargs=(1,)) as pool:
             parts = pool.starmap(_evaluate, [([task], *args) for task in tasks], chunksize=1)
         info = _joined_info([p[0] for p in parts], time.time() - started)
         rollouts = [r for p in parts for r in p[1]]
