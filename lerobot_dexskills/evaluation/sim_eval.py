@@ -151,7 +151,7 @@ def evaluate_in_sim(policy_path: str | Path, tasks: list[str], *, n_episodes: in
         started = time.time()
         # One torch thread per worker: K workers with torch's default threads each oversubscribe
         # the cores, and the policy's small matmuls then wait on each other (measured: 6
-        # long-horizon tasks 99.7 s with 2 workers so, 27.0 s with one thread each).
+        # long-horizon tasks: 99.7 s with 2 workers that way, 27.0 s with one thread each).
         with context.Pool(min(workers, len(tasks)), initializer=torch.set_num_threads, initargs=(1,)) as pool:
             parts = pool.starmap(_evaluate, [([task], *args) for task in tasks], chunksize=1)
         info = _joined_info([p[0] for p in parts], time.time() - started)
