@@ -9,6 +9,7 @@ import pytest
 
 from lerobot_dexskills.robots.ur5_allegro.hardware import allegro_codec as codec
 from lerobot_dexskills.robots.ur5_allegro.hardware.allegro_can import AllegroHand
+from lerobot_dexskills.robots.ur5_allegro.hardware.config import HardwareConfig
 from lerobot_dexskills.robots.ur5_allegro.hardware.errors import HardwareFault
 from lerobot_dexskills.robots.ur5_allegro.hardware.fakes.allegro_sim import SimulatedAllegroHand
 
@@ -91,12 +92,47 @@ def test_out_of_range_reading_is_a_fault(hand_limits):
     assert hand.bus.sent[-1].arbitration_id >> 2 == codec.CMD_SYSTEM_OFF
 
 
+def test_default_gains_and_limits_are_the_vendor_drivers(hand_limits):
+    """The shipped PD is the vendor driver's, in its PWM units: kp 600 (1000 on the fingers' far
+    and the thumb's first three joints) PWM per rad, per-joint PWM limits 375/675/450/285 (thumb
+    525/405/270/270)."""
+    h = HardwareConfig()
+    hand = AllegroHand(lambda: None, *hand_limits, kp=h.allegro_kp, kd=h.allegro_kd,
+                       torque_limit_nm=h.allegro_torque_limit_nm, clock=lambda: 0.0)  # fmt: skip
+    hand.bus = RecordingBus()
+    q = np.clip(np.full(16, 0.2), *hand_limits)
+
+    def cycle():
+        for finger in range(4):
+            hand.handle(position_frame(finger, q[4 * finger : 4 * finger + 4]))
+
+    cycle()
+    hand.set_target(q + 0.1)  # at rest (dq 0): PWM = kp * 0.1 rad
+    cycle()
+    finger_kp, thumb_kp = [600, 600, 600, 1000], [1000, 1000, 1000, 600]
+    np.testing.assert_allclose(hand.bus.torques(), 0.1 * np.array(finger_kp * 3 + thumb_kp), atol=1)
+    hand.target = q + 2.0  # far off: every joint at its own limit
+    cycle()
+    np.testing.assert_array_equal(hand.bus.torques(), [375, 675, 450, 285] * 3 + [525, 405, 270, 270])
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("allegro_kp", (0.5,) * 15, "16 positive values"),
+    ("allegro_kd", (0.01,) * 15 + (-0.01,), "16 positive values"),
+    ("allegro_torque_limit_nm", (1.2,) * 16, "PWM range"),
+])  # fmt: skip
+def test_bad_gains_are_refused(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        HardwareConfig(**{field: value})
+
+
 @pytest.fixture
 def bus_hand(hand_limits, request):
     channel = f"test-{request.node.name}"
     sim = SimulatedAllegroHand(channel, q0=np.clip(np.zeros(16), *hand_limits))
-    hand = AllegroHand(lambda: can.Bus(channel=channel, interface="virtual"), *hand_limits, kp=3.0, kd=0.1,
-                       torque_limit_nm=0.7, stale_s=0.05)  # fmt: skip
+    h = HardwareConfig()  # the vendor's gains: they must hold the simulated hand's joints too
+    hand = AllegroHand(lambda: can.Bus(channel=channel, interface="virtual"), *hand_limits, kp=h.allegro_kp,
+                       kd=h.allegro_kd, torque_limit_nm=h.allegro_torque_limit_nm, stale_s=0.05)  # fmt: skip
     yield sim, hand
     hand.disconnect()
     sim.close()

@@ -30,12 +30,15 @@ class AllegroHand:
     """Driver of one hand; `bus_factory` opens the python-can bus (injectable for tests)."""
 
     def __init__(self, bus_factory: Callable[[], can.BusABC], lower: np.ndarray, upper: np.ndarray, *,
-                 kp: float, kd: float, torque_limit_nm: float, period_ms: int = 3, device_id: int = 0,
+                 kp: np.ndarray | float, kd: np.ndarray | float, torque_limit_nm: np.ndarray | float,
+                 period_ms: int = 3, device_id: int = 0,
                  stale_s: float = 0.01, range_margin_rad: float = 0.2,
                  clock: Callable[[], float] = time.monotonic):  # fmt: skip
         self._bus_factory = bus_factory
         self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
-        self.kp, self.kd, self.torque_limit_nm = kp, kd, torque_limit_nm
+        # per joint (16) or one for every joint
+        self.kp, self.kd = np.asarray(kp, float), np.asarray(kd, float)
+        self.torque_limit_nm = np.asarray(torque_limit_nm, float)
         self.period_ms, self.device_id = period_ms, device_id
         self.stale_s, self.range_margin_rad = stale_s, range_margin_rad
         self.clock = clock
