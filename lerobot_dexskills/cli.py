@@ -58,6 +58,10 @@ def _episode_keys(text: str | None) -> list[str] | None:
 def _record(args: argparse.Namespace) -> int:
     from lerobot_dexskills.recording import RecordingInterrupted, parse_seed_range, record, resolve_tasks, write_summary
 
+    if args.device_args:
+        return _record_teleop(args)
+    if args.tasks is None or args.seed is None:
+        raise ValueError("record needs --tasks and --seed (scripted experts), or --teleop.type=... (a teleoperator)")
     tasks = resolve_tasks(args.tasks)
     held_out = parse_seed_range(args.held_out_seeds) if args.held_out_seeds else None
     try:
@@ -74,6 +78,37 @@ def _record(args: argparse.Namespace) -> int:
         print(f"  {task:<18} {c['successes']:3d} / {c['attempts']} attempts succeeded")
     print(f"recorded {sum(c['successes'] for c in result.counts.values())} demonstrations, {result.frames} frames "
           f"in {result.seconds:.1f} s -> {result.output}")
+    return 0
+
+
+def _record_teleop(args: argparse.Namespace) -> int:
+    """`dexskills record --teleop.type=T [--teleop.*] [--robot.*]`: LeRobot's device configs, parsed by draccus."""
+    import draccus
+    from lerobot.robots import make_robot_from_config
+    from lerobot.teleoperators import make_teleoperator_from_config
+
+    from lerobot_dexskills.recording import RecordingInterrupted, write_summary
+    from lerobot_dexskills.teleop_recording import TeleopDevices, config_paths, record_teleop
+
+    if args.tasks is not None or args.seed is not None:
+        raise ValueError("--teleop.* records from a teleoperator: give --single-task (and --skill), not --tasks / --seed")
+    if args.single_task is None or args.episode_time_s is None:
+        raise ValueError("recording from a teleoperator needs --single-task TEXT and --episode-time-s S")
+    devices = draccus.parse(TeleopDevices, args=args.device_args)
+    robot, teleop = make_robot_from_config(devices.robot), make_teleoperator_from_config(devices.teleop)
+    try:
+        result = record_teleop(robot, teleop, Path(args.output), episodes=args.episodes, episode_time_s=args.episode_time_s,
+                               task=args.single_task, skill=args.skill, overwrite=args.overwrite,
+                               inputs=config_paths(devices.teleop) + config_paths(devices.robot))  # fmt: skip
+    except RecordingInterrupted as exc:
+        if args.summary and exc.result is not None:
+            write_summary(args.summary, exc.result)
+        print(f"dexskills record: {exc}", file=sys.stderr)
+        return 130 if isinstance(exc.__cause__, KeyboardInterrupt) else 1
+    if args.summary:
+        write_summary(args.summary, result)
+    episodes = sum(c["successes"] for c in result.counts.values())
+    print(f"recorded {episodes} episodes, {result.frames} frames in {result.seconds:.1f} s -> {result.output}")
     return 0
 
 
@@ -155,9 +190,9 @@ def build_parser() -> argparse.ArgumentParser:
                        description="Run each task's scripted expert on dexskills_sim, attempt k from reset(seed=S+k); "
                        "successful attempts become episodes of OUTPUT (one LeRobot v3.0 dataset), failed ones are only "
                        "counted. Interrupted, OUTPUT holds the demonstrations completed so far (nothing if none).")
-    p.add_argument("--tasks", required=True, help="comma list of dexskills_sim task names, or skills / long_horizon / all")
-    p.add_argument("--episodes", type=int, required=True, help="attempts per task (N)")
-    p.add_argument("--seed", type=int, required=True, help="seed of attempt 0 (S); attempt k uses S+k")
+    p.add_argument("--tasks", help="comma list of dexskills_sim task names, or skills / long_horizon / all")
+    p.add_argument("--episodes", type=int, required=True, help="attempts per task (N); with --teleop.*: episodes")
+    p.add_argument("--seed", type=int, help="seed of attempt 0 (S); attempt k uses S+k")
     p.add_argument("--output", required=True, help="the dataset root to write")
     p.add_argument("--summary", help='also write {"tasks": {name: {"attempts", "successes"}}} to this JSON file')
     p.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it exists (once the new one is complete)")
@@ -167,6 +202,13 @@ def build_parser() -> argparse.ArgumentParser:
                         "and label each frame with the expert's own action: demonstrations of recovering (DART)")
     p.add_argument("--workers", type=int, default=1, metavar="K",
                    help="simulate the attempts in K processes (one per core; the dataset does not depend on K)")
+    p.add_argument("--single-task", metavar="TEXT", help="with --teleop.*: the task description of every frame")
+    p.add_argument("--skill", help="with --teleop.*: the skill every frame is labelled with (skill.index)")
+    p.add_argument("--episode-time-s", type=float, metavar="S", help="with --teleop.*: length of each episode")
+    p.epilog = ("From a teleoperator instead of the experts: --teleop.type=T [--teleop.FIELD=...] [--robot.FIELD=...] "
+                "(LeRobot's device configs; the robot is ur5_allegro, backend=auto), --single-task, --episode-time-s. "
+                "Frames are paced in real time; the action recorded is what the robot sent; a teleoperator with "
+                "feedback_features gets those robot observations every step (send_feedback).")
     p.set_defaults(func=_record)
 
     p = sub.add_parser("push", help="push a converted dataset to the Hugging Face Hub")
@@ -246,7 +288,12 @@ def main(argv: list[str] | None = None) -> int:
 
         train_main(argv[1:])  # lerobot-train's own parser reads the flags
         return 0
-    args = build_parser().parse_args(argv)
+    parser = build_parser()
+    args, rest = parser.parse_known_args(argv)
+    device_args = [a for a in rest if a.startswith(("--teleop.", "--robot."))]
+    if args.command != "record" and device_args or len(device_args) != len(rest):
+        parser.error(f"unrecognized arguments: {' '.join(rest)}")
+    args.device_args = device_args
     try:
         return args.func(args)
     except (ValueError, OSError, RuntimeError) as exc:  # OSError: FileExistsError, PermissionError, ...

@@ -286,6 +286,8 @@ def _record(tasks: list[str], seeds: range, output: Path | str, overwrite: bool,
 def recording_card_kwargs(root: Path) -> dict:
     """Card arguments for a recorded dataset, built from its own recording report."""
     report = json.loads((Path(root) / REPORT_FILE).read_text())
+    if "teleoperator" in report:  # `dexskills record --teleop.type=...` (teleop_recording)
+        return _teleop_card_kwargs(report)
     rows = ["| task | attempts | successes (episodes) |", "|---|---|---|"]
     rows += [f"| `{t}` | {c['attempts']} | {c['successes']} |" for t, c in report["tasks"].items()]
     a, b = report["seeds"]
@@ -299,6 +301,26 @@ def recording_card_kwargs(root: Path) -> dict:
                   "MuJoCo simulation of the DexSkills setup (UR5 + Allegro hand + 4 tactile fingertips), after Mao, "
                   "Giudici et al., *DexSkills*. Scripted experts, not teleoperation.")
     return card_kwargs("DexSkills simulated demonstrations", body, provenance=provenance, layout=_LAYOUT)
+
+
+_TELEOP_LAYOUT = """\
+Per frame, at 20 fps, in real time:
+- `observation.state` (27) and `observation.haptic_features` (83): the release's layout (names in
+  `meta/info.json`), computed by `lerobot_dexskills.features` from the robot's observation.
+- `action` (18): `[ΔEE (6), ΔFingertip (4x3)]` as the `ur5_allegro` robot sent it, after its safety limits.
+- `skill.index`: the 0-based paper index of the skill given at recording (-1: none given).
+- `task`: the task description given at recording."""
+
+
+def _teleop_card_kwargs(report: dict) -> dict:
+    task, counts = next(iter(report["tasks"].items()))
+    body = (f"{counts['successes']} teleoperated episodes ({report['frames']} frames) of `{task}` from the "
+            f"`{report['teleoperator']}` teleoperator on the `{report['robot_backend']}` backend."
+            + (" **Interrupted**: only the completed episodes are here." if report["interrupted"] else ""))
+    provenance = ("Recorded with [lerobot-dexskills](https://github.com/ARQ-CRISP/DexSkills) (`dexskills record "
+                  "--teleop.type=...`) on the DexSkills setup (UR5 + Allegro hand + 4 tactile fingertips), after Mao, "
+                  "Giudici et al., *DexSkills*.")
+    return card_kwargs("DexSkills teleoperated demonstrations", body, provenance=provenance, layout=_TELEOP_LAYOUT)
 
 
 def write_summary(path: Path | str, result: RecordingResult) -> None:

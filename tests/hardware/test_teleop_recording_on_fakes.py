@@ -1,0 +1,48 @@
+"""`dexskills record --teleop.*` (`record_teleop`) on the faked rig: a protective stop in the
+second episode ends the recording with one clear error, a stopped arm, the hand's torque off,
+and the first episode published intact."""
+
+import time
+
+import numpy as np
+import pytest
+from lerobot.datasets import LeRobotDataset
+
+from lerobot_dexskills.recording import RecordingInterrupted
+from lerobot_dexskills.robots.ur5_allegro.hardware.errors import HardwareFault
+from lerobot_dexskills.teleop_recording import record_teleop
+from lerobot_dexskills.teleoperators.dexskills_replay import DexSkillsReplayConfig
+from lerobot_dexskills.teleoperators.dexskills_replay.dexskills_replay import DexSkillsReplay
+from tests.hardware.conftest import make_rig_robot
+from tests.hardware.test_robot_on_fakes import assert_safe
+from tests.test_teleop_recording import source_dataset
+
+
+def test_a_protective_stop_keeps_the_completed_episodes(tmp_path, hand_limits):
+    src = source_dataset(tmp_path / "src", frames=20)
+    robot, rig = make_rig_robot(tmp_path / "cal", hand_limits, protective_stop_after=None)
+
+    class StopsTheArm(DexSkillsReplay):
+        def get_action(self):
+            if self.cursor == 14:  # the second episode's fifth step: the arm hits something
+                rig.ur.send("protective_stop")
+                time.sleep(0.05)
+            return super().get_action()
+
+    try:
+        with pytest.raises(RecordingInterrupted, match="protective stop") as error:
+            record_teleop(robot, StopsTheArm(DexSkillsReplayConfig(dataset_root=src)), tmp_path / "out", episodes=3,
+                          episode_time_s=0.5, task="up", progress=False)  # fmt: skip
+        assert isinstance(error.value.__cause__, HardwareFault) and "ur-recover" in str(error.value)
+        assert "holds the 1 episodes" in str(error.value)
+        assert not robot.is_connected
+        assert_safe(rig)
+    finally:
+        if robot.is_connected:
+            robot.disconnect()
+        rig.close()
+    ds = LeRobotDataset("local/out", root=tmp_path / "out")
+    assert ds.meta.total_episodes == 1 and ds.meta.total_frames == 10
+    z = np.asarray(ds.hf_dataset.with_format("numpy")["observation.state"])[:, 26]
+    assert z[-1] > z[0] + 0.01  # the faked arm rose during the kept episode
+    assert "Interrupted" in (tmp_path / "out" / "README.md").read_text()
