@@ -112,6 +112,39 @@ def _record_teleop(args: argparse.Namespace) -> int:
     return 0
 
 
+def _rollout(args: argparse.Namespace) -> int:
+    """`dexskills rollout --policy P [--robot.*]`: the policy acting on the robot (`rollout.py`)."""
+    import dataclasses
+    import json
+
+    import draccus
+    from lerobot.robots import make_robot_from_config
+
+    from lerobot_dexskills.rollout import RolloutDevices, rollout
+
+    if any(a.startswith("--teleop.") for a in args.device_args):
+        raise ValueError("rollout takes --robot.* (the policy acts, no teleoperator)")
+    robot = make_robot_from_config(draccus.parse(RolloutDevices, args=args.device_args).robot)
+    steps = round(args.duration_s * robot.config.fps)
+    trace = rollout(robot, args.policy, steps=steps, plan=args.plan, sim_task=args.sim_task, seed=args.seed)
+    runs = []  # (skill, steps) in order
+    for step in trace:
+        if runs and runs[-1][0] == step.skill:
+            runs[-1][1] += 1
+        else:
+            runs.append([step.skill, 1])
+    print("skills executed: " + ", ".join(f"{name} ({n} steps)" for name, n in runs))
+    if trace and trace[-1].skills_done is not None:
+        print(f"{args.sim_task}: {trace[-1].skills_done} skill goal(s) met")
+    if args.output:
+        out = Path(args.output)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = out.with_name(f".{out.name}.tmp")
+        tmp.write_text(json.dumps([dataclasses.asdict(s) for s in trace]))
+        tmp.replace(out)
+    return 0
+
+
 def _segment(args: argparse.Namespace) -> int:
     from lerobot_dexskills.atomic_output import check_overlap
     from lerobot_dexskills.segmentation import dataset_fps, segment_dataset, write_segmentation
@@ -211,6 +244,20 @@ def build_parser() -> argparse.ArgumentParser:
                 "feedback_features gets those robot observations every step (send_feedback).")
     p.set_defaults(func=_record)
 
+    p = sub.add_parser("rollout", help="run a trained dexskills policy on the ur5_allegro robot (sim or rig)",
+                       description="The policy acts on the robot in plan mode with automatic transitions: the robot's "
+                       "observation in the release layout (plus the object pose from --sim-task's scene on the sim "
+                       "backend), LeRobot's pre/post-processors, the robot's safety limits. --robot.FIELD=... are "
+                       "LeRobot's robot config (ur5_allegro, backend=auto). lerobot-rollout cannot drive this robot: "
+                       "it passes only .pos/.vel features.")
+    p.add_argument("--policy", required=True, help="a saved dexskills policy (…/pretrained_model) with the robot's 18-d action")
+    p.add_argument("--duration-s", type=float, required=True, help="how long the policy acts (s, at the robot's fps)")
+    p.add_argument("--plan", help="comma-separated skills to execute; default: --sim-task's skills")
+    p.add_argument("--sim-task", help="sim backend: the dexskills_sim task whose scene the robot acts in (object pose, goals)")
+    p.add_argument("--seed", type=int, default=0, help="with --sim-task: the scene's reset seed")
+    p.add_argument("--output", help="write each step's skill, sent action and skill goals met as JSON here")
+    p.set_defaults(func=_rollout)
+
     p = sub.add_parser("push", help="push a converted dataset to the Hugging Face Hub")
     p.add_argument("--root", required=True, help="a converted dataset folder, e.g. OUT/primitives")
     p.add_argument("--repo-id", required=True, help="ORG/NAME on the Hub")
@@ -291,8 +338,10 @@ def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args, rest = parser.parse_known_args(argv)
     device_args = [a for a in rest if a.startswith(("--teleop.", "--robot."))]
-    if args.command != "record" and device_args or len(device_args) != len(rest):
+    if args.command not in ("record", "rollout") and device_args or len(device_args) != len(rest):
         parser.error(f"unrecognized arguments: {' '.join(rest)}")
+    if any(a.startswith("--robot.") for a in device_args) and not any(a.startswith("--robot.type") for a in device_args):
+        device_args.insert(0, "--robot.type=ur5_allegro")  # draccus needs the choice to take its fields
     args.device_args = device_args
     try:
         return args.func(args)

@@ -337,6 +337,12 @@ class DexSkillsConfig(PreTrainedConfig):
             return tuple(self.skill_bank_keys)
         return tuple(k for k in (STATE, HAPTIC_FEATURES, ENV_STATE) if k in self.input_features)
 
+    @property
+    def acting_keys(self) -> tuple[str, ...]:
+        """The observations `select_action` needs: the segmenter's and the bank's (a dataset
+        feature neither reads, e.g. the object pose of a bank trained without it, is not needed)."""
+        return tuple(k for k in self.input_features if k in (*self.segmenter_keys, *self.bank_keys))
+
     def get_optimizer_preset(self) -> AdamWConfig:
         return AdamWConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay, grad_clip_norm=self.optimizer_grad_clip_norm)
 

@@ -448,9 +448,10 @@ class DexSkillsPolicy(PreTrainedPolicy):
         every problem a `ValueError` naming the key and what was expected. Nothing is changed
         before this returns, so a refused call leaves the policy as it was."""
         obs = {}
-        for key, ft in self.config.input_features.items():
+        for key in self.config.acting_keys:
+            ft = self.config.input_features[key]
             if key not in batch:
-                raise ValueError(f"observation is missing {key!r}; the policy was trained with {sorted(self.config.input_features)}")
+                raise ValueError(f"observation is missing {key!r}; the policy acts from {list(self.config.acting_keys)}")
             try:
                 x = torch.as_tensor(batch[key])
             except (TypeError, ValueError, RuntimeError) as exc:
