@@ -113,10 +113,10 @@ def record_teleop(robot: Robot, teleop: Teleoperator, output: Path | str, *, epi
     with atomic_output(output, inputs, overwrite=overwrite, tool="dexskills record") as stage:
         dataset = LeRobotDataset.create(repo_id, fps, features=TELEOP_FEATURES, root=stage, robot_type=ROBOT_TYPE,
                                         use_videos=False)  # fmt: skip
-        robot.connect()
+        feedback_keys = _feedback_keys(robot, teleop)
+        teleop.connect()  # first: the robot is live only once its commands can flow
         try:
-            teleop.connect()
-            feedback_keys = _feedback_keys(robot, teleop)
+            robot.connect()
             with image_free_saves(dataset):
                 for _ in tqdm(range(episodes), desc="teleoperated episodes", unit="episode", disable=not progress):
                     counts[task]["attempts"] += 1
@@ -131,12 +131,13 @@ def record_teleop(robot: Robot, teleop: Teleoperator, output: Path | str, *, epi
             if dataset.num_episodes == 0:
                 raise RecordingInterrupted(f"{_what(exc)} before any episode was recorded; nothing was written", None) from exc
         finally:
-            if teleop.is_connected:
-                teleop.disconnect()
-            robot.disconnect()
+            teleop.disconnect()
+            if robot.is_connected:
+                robot.disconnect()
         dataset.finalize()
         result = RecordingResult(Path(output), counts, frames_total, time.perf_counter() - start, interrupted is not None)
-        report = {"tasks": counts, "episodes_per_task": episodes, "interrupted": interrupted is not None, "teleoperator": teleop.name, "robot_backend": _backend(robot),
+        report = {"tasks": counts, "episodes_per_task": episodes, "interrupted": interrupted is not None,
+                  "teleoperator": teleop.name, "robot_backend": _backend(robot),
                   "feature_layout_version": FEATURE_LAYOUT_VERSION, "frames": frames_total}  # fmt: skip
         (stage / REPORT_FILE).write_text(json.dumps(report, indent=2))
         write_card(dataset.meta, recording_card_kwargs(stage))

@@ -36,14 +36,14 @@ class FeedbackReplay(DexSkillsReplay):
         self.feedback.append(feedback)
 
 
-def source_dataset(root: Path, frames: int = 16) -> Path:
-    """A dataset of ur5_allegro actions: up 4 mm a step, its first frame 0.5 m sideways (over the
-    robot's 2 cm cap)."""
+def source_dataset(root: Path, frames: int = 16, sideways_first: bool = True) -> Path:
+    """A dataset of ur5_allegro actions: up 4 mm a step, its first frame (`sideways_first`) 0.5 m
+    sideways (over the robot's 2 cm cap)."""
     ds = LeRobotDataset.create("local/src", 20, root=root, use_videos=False,
                                features=hw_to_dataset_features(dict.fromkeys(ACTION_KEYS, float), "action"))  # fmt: skip
     for i in range(frames):
         action = UP.copy()
-        if i == 0:
+        if i == 0 and sideways_first:
             action[ACTION_KEYS.index("ee.delta.x")] = 0.5
         ds.add_frame({"action": action, "task": "up"})
     ds.save_episode()

@@ -13,14 +13,13 @@ from lerobot_dexskills.robots.ur5_allegro.hardware.errors import HardwareFault
 from lerobot_dexskills.teleop_recording import record_teleop
 from lerobot_dexskills.teleoperators.dexskills_replay import DexSkillsReplayConfig
 from lerobot_dexskills.teleoperators.dexskills_replay.dexskills_replay import DexSkillsReplay
-from tests.hardware.conftest import make_rig_robot
 from tests.hardware.test_robot_on_fakes import assert_safe
 from tests.test_teleop_recording import source_dataset
 
 
-def test_a_protective_stop_keeps_the_completed_episodes(tmp_path, hand_limits):
-    src = source_dataset(tmp_path / "src", frames=20)
-    robot, rig = make_rig_robot(tmp_path / "cal", hand_limits, protective_stop_after=None)
+def test_a_protective_stop_keeps_the_completed_episodes(tmp_path, rig_robot):
+    src = source_dataset(tmp_path / "src", frames=20, sideways_first=False)
+    robot, rig = rig_robot
 
     class StopsTheArm(DexSkillsReplay):
         def get_action(self):
@@ -29,18 +28,13 @@ def test_a_protective_stop_keeps_the_completed_episodes(tmp_path, hand_limits):
                 time.sleep(0.05)
             return super().get_action()
 
-    try:
-        with pytest.raises(RecordingInterrupted, match="protective stop") as error:
-            record_teleop(robot, StopsTheArm(DexSkillsReplayConfig(dataset_root=src)), tmp_path / "out", episodes=3,
-                          episode_time_s=0.5, task="up", progress=False)  # fmt: skip
-        assert isinstance(error.value.__cause__, HardwareFault) and "ur-recover" in str(error.value)
-        assert "holds the 1 episodes" in str(error.value)
-        assert not robot.is_connected
-        assert_safe(rig)
-    finally:
-        if robot.is_connected:
-            robot.disconnect()
-        rig.close()
+    with pytest.raises(RecordingInterrupted, match="protective stop") as error:
+        record_teleop(robot, StopsTheArm(DexSkillsReplayConfig(dataset_root=src)), tmp_path / "out", episodes=3,
+                      episode_time_s=0.5, task="up", progress=False)  # fmt: skip
+    assert isinstance(error.value.__cause__, HardwareFault) and "ur-recover" in str(error.value)
+    assert "holds the 1 episodes" in str(error.value)
+    assert not robot.is_connected
+    assert_safe(rig)
     ds = LeRobotDataset("local/out", root=tmp_path / "out")
     assert ds.meta.total_episodes == 1 and ds.meta.total_frames == 10
     z = np.asarray(ds.hf_dataset.with_format("numpy")["observation.state"])[:, 26]
