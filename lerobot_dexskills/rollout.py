@@ -58,6 +58,11 @@ def rollout(robot: UR5Allegro, policy_path: Path | str, *, steps: int, plan: str
     for `steps` control steps (module docstring)."""
     policy, preprocessor = load_policy(policy_path)
     _, postprocessor = make_pre_post_processors(policy.config, pretrained_path=str(policy_path))
+    n_action = policy.config.output_features["action"].shape[0]
+    if n_action != len(ACTION_KEYS):
+        raise ValueError(f"{policy_path}: its action has {n_action} values; ur5_allegro takes {len(ACTION_KEYS)} "
+                         "([ΔEE (6), ΔFingertip (4x3)]); a policy trained on the release's teleoperation command "
+                         "cannot act on the robot: train it on demonstrations recorded on the robot or in the simulator")  # fmt: skip
     backend = robot.config.resolved_backend
     if sim_task is not None and backend != "sim":
         raise ValueError(f"--sim-task {sim_task!r} sets up a simulated scene; robot {robot} uses the {backend} backend")

@@ -17,9 +17,9 @@ from tests.test_policy_sim import STEPS, TINY, checkpoint, flags, train_in_proce
 NO_POSE = f"--policy.skill_bank_keys=[{STATE},{HAPTIC_FEATURES}]"
 
 
-def train_tiny(tmp: Path, *extra: str) -> Path:
+def train_tiny(tmp: Path, *extra: str, action_dim: int = 18) -> Path:
     """A tiny checkpoint of the real training loop on a simulated reach/grasp dataset."""
-    make_sim_dataset(tmp / "skills")
+    make_sim_dataset(tmp / "skills", action_dim=action_dim)
     with pytest.MonkeyPatch.context() as mp:
         train_in_process(["--policy.type=dexskills", *flags(tmp / "skills", tmp / "run", STEPS, *TINY, *extra)], mp)
     return checkpoint(tmp / "run", STEPS)
@@ -67,3 +67,11 @@ def test_the_cli_writes_the_trace(with_pose, tmp_path, capsys):
     assert len(trace) == 10 and len(trace[0]["action"]) == len(ACTION_KEYS)
     assert "skills executed: reach (10 steps)" in capsys.readouterr().out
     assert main(["rollout", "--policy", str(with_pose), "--duration-s", "0.5", "--teleop.type=dexskills_replay"]) == 2
+
+
+def test_a_policy_with_another_action_size_is_refused(tmp_path):
+    ckpt = train_tiny(tmp_path / "train", action_dim=9)  # the release's 9-d teleoperation command
+    robot = sim_robot(tmp_path)
+    with pytest.raises(ValueError, match="its action has 9 values; ur5_allegro takes 18"):
+        rollout(robot, ckpt, steps=2, sim_task="reach", progress=False)
+    assert not robot.is_connected
