@@ -127,3 +127,41 @@ def test_faults_end_stopped_with_one_clear_error(rig_robot, fault, message):
     assert_safe(rig)
     robot.disconnect()
     assert not robot.is_connected
+
+
+class _Device:
+    """A driver stand-in whose data turns fresh after `stale_reads` looks (inf: never)."""
+
+    def __init__(self, stale_reads: float, limit_s: float = 0.01):
+        self.stale_s = self.timeout_s = limit_s
+        self.stale_reads, self.looks, self.connected = stale_reads, 0, False
+
+    def connect(self):
+        self.connected = True
+
+    def disconnect(self):
+        self.connected = False
+
+    def age(self) -> float:
+        self.looks += 1
+        return 0.5 if self.looks <= self.stale_reads else 0.001
+
+
+def test_connect_waits_until_the_hand_and_touch_data_are_fresh():
+    """ur_rtde's constructors hold the GIL while the arm connects, stalling the reader threads of
+    the hand and the fingertips connected before it: `connect` returns once their data is fresh,
+    or fails safely after FRESH_WAIT_S."""
+    from lerobot_dexskills.robots.ur5_allegro.hardware.backend import HardwareBackend
+    from lerobot_dexskills.robots.ur5_allegro.hardware.tactile_sources import TactileCalibration
+
+    arm, hand, tactile = _Device(0), _Device(3), _Device(5)
+    backend = HardwareBackend(arm, hand, tactile, TactileCalibration())
+    backend.connect()
+    assert arm.connected and hand.connected and tactile.connected and hand.looks >= 4 and tactile.looks >= 6
+    arm, hand, tactile = _Device(0), _Device(float("inf")), _Device(0)
+    backend = HardwareBackend(arm, hand, tactile, TactileCalibration())
+    start = time.monotonic()
+    with pytest.raises(HardwareFault, match="no fresh data 1 s after connecting: hand data 500 ms old"):
+        backend.connect()
+    assert time.monotonic() - start >= 1.0
+    assert not (arm.connected or hand.connected or tactile.connected)  # all closed again: arm stopped, torque off

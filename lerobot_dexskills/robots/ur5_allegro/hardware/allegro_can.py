@@ -188,6 +188,11 @@ class AllegroHand:
         if self._fault is not None:
             raise self._fault
 
+    def age(self) -> float:
+        """Seconds since the last complete cycle (inf before the first); never a fault."""
+        stamp = self.stamp
+        return float("inf") if stamp is None else self.clock() - stamp
+
     def read(self) -> tuple[np.ndarray, np.ndarray, float]:
         """(q (16,), dq (16,), timestamp) of the last complete cycle; raises on a fault or stale data."""
         self._raise_fault()

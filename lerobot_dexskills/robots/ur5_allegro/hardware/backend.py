@@ -10,6 +10,7 @@ the arm stopped and the torque off.
 from __future__ import annotations
 
 import logging
+import time
 
 import can
 import numpy as np
@@ -29,6 +30,11 @@ logger = logging.getLogger(__name__)
 
 N_ARM = 6
 ZERO_SAMPLES = 20
+# How long `connect` waits for the hand's and the fingertips' data to be fresh again: ur_rtde's
+# constructors hold the GIL while they connect, so the reader threads of the devices connected
+# before the arm stall meanwhile (measured on the fakes under load: hand data 571 ms old at the
+# first reading, against a 10 ms limit on the rig).
+FRESH_WAIT_S = 1.0
 
 
 class HardwareBackend:
@@ -46,13 +52,25 @@ class HardwareBackend:
         return self.arm.is_connected and self.hand.is_connected and self.tactile.is_connected
 
     def connect(self) -> None:
-        """Tactile, then hand, then arm; on any failure what was opened is closed safely."""
+        """Tactile, then hand, then arm (what moves last); returns once every reading is fresh; on
+        any failure what was opened is closed safely."""
         try:
             for device in (self.tactile, self.hand, self.arm):
                 device.connect()
+            self._wait_fresh()
         except BaseException:
             self.disconnect()
             raise
+
+    def _wait_fresh(self) -> None:
+        """Return once the hand's and the tactile data are within their staleness limits."""
+        deadline = time.monotonic() + FRESH_WAIT_S
+        while self.hand.age() > self.hand.stale_s or self.tactile.age() > self.tactile.timeout_s:
+            if time.monotonic() > deadline:
+                raise HardwareFault(f"no fresh data {FRESH_WAIT_S:.0f} s after connecting: hand data "
+                                    f"{1e3 * self.hand.age():.0f} ms old (limit {1e3 * self.hand.stale_s:.0f} ms), "
+                                    f"tactile {1e3 * self.tactile.age():.0f} ms (limit {1e3 * self.tactile.timeout_s:.0f} ms)")  # fmt: skip
+            time.sleep(0.001)
 
     def _guarded(self, call):
         try:

@@ -59,8 +59,13 @@ class TactileSource(Protocol):
 
     def connect(self) -> None: ...
 
+    timeout_s: float  # no new frame for this long is a fault
+
     def read(self) -> tuple[np.ndarray, float]:
         """The latest raw reading (4, 3) and its `time.monotonic()` stamp."""
+
+    def age(self) -> float:
+        """Seconds since the latest frame (inf before the first); never a fault."""
 
     def disconnect(self) -> None: ...
 
@@ -120,6 +125,10 @@ class _ThreadedSource(abc.ABC):
             if raw is not None:
                 self._latest = (raw, time.monotonic())
                 self.samples += 1
+
+    def age(self) -> float:
+        latest = self._latest
+        return float("inf") if latest is None else time.monotonic() - latest[1]
 
     def read(self) -> tuple[np.ndarray, float]:
         if self._fault is not None:
