@@ -31,20 +31,35 @@ RECOMMENDED_BATCH_SIZE = 1024
 
 
 def recommended_train_args(primitives: Path, output: Path, *, num_frames: int, epochs: float = RECOMMENDED_EPOCHS,
-                           extra: tuple[str, ...] = ()) -> list[str]:
+                           processes: int = 1, extra: tuple[str, ...] = ()) -> list[str]:
     """`dexskills train` flags for `epochs` segmenter passes over a primitives dataset of `num_frames`
     frames (`segmenter_update_every` times as many batches: the skill bank learns from every one; the
-    cosine schedule decays over the whole run; one checkpoint at the end)."""
+    cosine schedule decays over the whole run; one checkpoint at the end). With `processes` ranks
+    (`train_command`) each takes an equal share of the batch, so the effective batch, the steps and
+    the schedule are the single process's."""
+    if processes < 1 or RECOMMENDED_BATCH_SIZE % processes:
+        raise ValueError(f"processes must divide the recommended batch of {RECOMMENDED_BATCH_SIZE}; got {processes}")
     every = DexSkillsConfig.segmenter_update_every
     epoch = math.ceil(num_frames / RECOMMENDED_BATCH_SIZE) * every  # batches per segmenter epoch
     steps = math.ceil(epochs * num_frames / RECOMMENDED_BATCH_SIZE) * every
     return [
         "--policy.type=dexskills", "--policy.device=cpu", "--policy.push_to_hub=false",
         "--dataset.repo_id=local/dexskills_primitives", f"--dataset.root={primitives}",
-        f"--output_dir={output}", f"--steps={steps}", f"--batch_size={RECOMMENDED_BATCH_SIZE}", "--num_workers=0",
+        f"--output_dir={output}", f"--steps={steps}", f"--batch_size={RECOMMENDED_BATCH_SIZE // processes}", "--num_workers=0",
         f"--policy.scheduler_warmup_steps={epoch}", f"--policy.scheduler_decay_steps={steps}", f"--save_freq={steps}",
         "--log_freq=20", "--wandb.enable=false", *extra,
     ]
+
+
+def train_command(args: list[str], processes: int = 1) -> list[str]:
+    """The command line running `dexskills train ARGS` in `processes` ranks: torchrun's, whose
+    environment LeRobot's accelerate reads (gloo on CPU, NCCL on GPUs). Each rank builds the same
+    `InMemoryDataset`, and `lerobot-train`'s sampler, sharded by accelerate, gives each its part of
+    every batch, exactly as `lerobot-train` itself would."""
+    train = ["-m", "lerobot_dexskills.cli", "train", *args]
+    if processes == 1:
+        return [sys.executable, *train]
+    return [sys.executable, "-m", "torch.distributed.run", "--standalone", f"--nproc_per_node={processes}", *train]
 
 
 class InMemoryDataset(torch.utils.data.Dataset):
