@@ -279,14 +279,7 @@ def _canonical(raw: RawSignals) -> RawSignals:
 def _features(raw: RawSignals, then: RawSignals, convention: Convention) -> tuple[np.ndarray, np.ndarray]:
     """`compute_features` of the samples `raw`, given the samples LAG earlier `then`."""
     ee_vel, ee_angvel, tip_vel = _velocities(raw, then, convention)
-    tactile = raw.tactile_norm.copy()
-    if convention == "release":
-        tactile[:, 1] = tactile[:, 0]
-    state = np.zeros((len(raw), STATE_DIM))
-    state[:, STATE_HAND_JOINTS] = raw.hand_joints
-    state[:, STATE_TACTILE_NORM] = tactile
-    state[:, STATE_CONTACT] = raw.contact
-    state[:, STATE_EE_POS] = raw.ee_pos
+    state = _state(raw, convention)
     feat = np.zeros((len(raw), FEATURE_DIM))  # dims 12-14 stay 0, as released
     feat[:, FEAT_EE_DIR] = np.where(ee_vel > DEAD_BAND, 1.0, np.where(ee_vel < -DEAD_BAND, -1.0, 0.0))
     feat[:, FEAT_EE_VEL] = ee_vel
@@ -297,6 +290,19 @@ def _features(raw: RawSignals, then: RawSignals, convention: Convention) -> tupl
     feat[:, FEAT_POS_LOGCOV] = _triu_logcov(raw.fingertip_pose[..., :3])
     feat[:, FEAT_VEL_LOGCOV] = _triu_logcov(tip_vel[..., :3])
     return state, canonical_fingertip_quaternions(feat, convention)
+
+
+def _state(raw: RawSignals, convention: Convention) -> np.ndarray:
+    """`compute_features`' state [T,27] of the samples `raw`: no history needed."""
+    tactile = raw.tactile_norm.copy()
+    if convention == "release":
+        tactile[:, 1] = tactile[:, 0]
+    state = np.zeros((len(raw), STATE_DIM))
+    state[:, STATE_HAND_JOINTS] = raw.hand_joints
+    state[:, STATE_TACTILE_NORM] = tactile
+    state[:, STATE_CONTACT] = raw.contact
+    state[:, STATE_EE_POS] = raw.ee_pos
+    return state
 
 
 class HapticFeatureExtractor:
@@ -352,3 +358,9 @@ class HapticFeatureExtractor:
         self._history.append(sample)
         state, feat = _features(sample, self._history[0], self.convention)
         return state[0], feat[0]
+
+    def state_only(self, frame: Mapping[str, np.ndarray]) -> np.ndarray:
+        """The `state [27]` that `step(frame)` would return, without the features and without
+        keeping the sample: for frames whose features nobody reads (the experts that prepare
+        an episode's start act on the state), at a fraction of `step`'s cost."""
+        return _state(RawSignals(**{name: value[None] for name, value in self._held(frame).items()}), self.convention)[0]

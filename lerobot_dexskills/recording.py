@@ -297,7 +297,7 @@ def recording_card_kwargs(root: Path) -> dict:
             + "; failed attempts were discarded."
             + (" **Interrupted**: only the attempts counted below ran." if report["interrupted"] else "")
             + "\n\n" + "\n".join(rows))
-    provenance = (f"Recorded with [lerobot-dexskills](https://github.com/ARQ-CRISP/DexSkills) (`dexskills record`) in the "
+    provenance = ("Recorded with [lerobot-dexskills](https://github.com/ARQ-CRISP/DexSkills) (`dexskills record`) in the "
                   "MuJoCo simulation of the DexSkills setup (UR5 + Allegro hand + 4 tactile fingertips), after Mao, "
                   "Giudici et al., *DexSkills*. Scripted experts, not teleoperation.")
     return card_kwargs("DexSkills simulated demonstrations", body, provenance=provenance, layout=_LAYOUT)

@@ -5,7 +5,6 @@ import os
 import subprocess
 import sys
 
-import gymnasium as gym
 import numpy as np
 import pytest
 from lerobot.envs.factory import make_env, make_env_config

@@ -131,9 +131,11 @@ def test_online_equals_batch(convention: str) -> None:
     for _ in range(2):  # reset() must start a fresh recording
         extractor.reset()
         for t in range(len(raw)):
-            s, f = extractor.step({name: getattr(raw, name)[t] for name in RawSignals.__dataclass_fields__})
+            sample = {name: getattr(raw, name)[t] for name in RawSignals.__dataclass_fields__}
+            np.testing.assert_array_equal(extractor.state_only(sample), state[t])  # and keeps nothing:
+            s, f = extractor.step(sample)
             np.testing.assert_array_equal(s, state[t])
-            np.testing.assert_array_equal(f, feat[t])
+            np.testing.assert_array_equal(f, feat[t])  # the features are those of the steps alone
 
 
 @pytest.mark.parametrize(

@@ -45,6 +45,7 @@ from lerobot_dexskills.sim.scene import BOTTLE, N_SPHERES, OBJECTS, PACKAGE, PAC
 ENV_STATE_DIM = 14  # object pose now (7), object pose at the episode's start (7)
 NOISE_STREAM = 0xDA27  # the action noise's seed is (reset seed, this): placements are the noise-free episode's
 TURN_STEPS = 20  # `move_hand(turned_from=...)`: the in-place wrist turn in this many IK targets
+PLACEMENTS_KEPT = 16  # `move_hand` solutions remembered per env (most tasks start from one fixed pose)
 
 
 class DexSkillsSimEnv(gym.Env):
@@ -97,6 +98,7 @@ class DexSkillsSimEnv(gym.Env):
                          + [config.max_fingertip_step_m] * 12, dtype=np.float32)  # fmt: skip
         self.action_space = gym.spaces.Box(-limit, limit, dtype=np.float32)
         self._noise_std = np.zeros(len(ACTION_KEYS))  # set by reset(options={"action_noise": f})
+        self._placements: dict[bytes, np.ndarray] = {}  # `move_hand`: pose -> joint angles, oldest first
 
     # --- simulator helpers the tasks use -------------------------------------------------
     def object_pos(self, name: str) -> np.ndarray:
@@ -162,18 +164,28 @@ class DexSkillsSimEnv(gym.Env):
         joints `hand`, the same solution whatever pose the robot was in. With `turned_from`
         (a flange orientation), the solution the wrist reaches turning from it in place: the
         arm branch a chain that turns the wrist between skills stays on (`envs.reorient`)."""
+        key = b"".join(np.asarray(a, dtype=np.float64).tobytes() for a in (flange_pos, flange_rot, hand, *(
+            () if turned_from is None else (turned_from,))))  # fmt: skip
+        if key not in self._placements:  # the IK from afar is deterministic: solved once per pose
+            if len(self._placements) >= PLACEMENTS_KEPT:
+                del self._placements[next(iter(self._placements))]
+            self._placements[key] = self._solve_placement(flange_pos, flange_rot, hand, turned_from)
+        self.sim.set_robot(self._placements[key])
+        self.robot.sync_targets()
+
+    def _solve_placement(self, flange_pos: np.ndarray, flange_rot: np.ndarray, hand: np.ndarray,
+                         turned_from: np.ndarray | None) -> np.ndarray:  # fmt: skip
+        """`move_hand`'s joint angles (22,)."""
         kinematics = self.robot.kinematics
         if turned_from is None:
-            q = kinematics.solve_from_afar(hand, flange_pos, flange_rot)
-        else:
-            q = kinematics.solve_from_afar(hand, flange_pos, turned_from)
-            tips, turn = kinematics.state(q).tips_in_palm, Rotation.from_matrix(flange_rot @ turned_from.T).as_rotvec()
-            for i in range(1, TURN_STEPS + 1):
-                rot = Rotation.from_rotvec(turn * i / TURN_STEPS).as_matrix() @ turned_from
-                for _ in range(3):
-                    q = kinematics.solve(q, flange_pos, rot, tips)
-        self.sim.set_robot(q)
-        self.robot.sync_targets()
+            return kinematics.solve_from_afar(hand, flange_pos, flange_rot)
+        q = kinematics.solve_from_afar(hand, flange_pos, turned_from)
+        tips, turn = kinematics.state(q).tips_in_palm, Rotation.from_matrix(flange_rot @ turned_from.T).as_rotvec()
+        for i in range(1, TURN_STEPS + 1):
+            rot = Rotation.from_rotvec(turn * i / TURN_STEPS).as_matrix() @ turned_from
+            for _ in range(3):
+                q = kinematics.solve(q, flange_pos, rot, tips)
+        return q
 
     def run_expert(self, controller: ScriptedController, done: Callable[[], bool], max_steps: int) -> int:
         """Act with `controller` through the robot (as an episode would) until `done()` or
@@ -183,7 +195,7 @@ class DexSkillsSimEnv(gym.Env):
         for step in range(max_steps):
             if done():
                 return step
-            obs = self._observe()
+            obs = self._observe(with_features=False)  # the experts act on the state and the object pose
             action = self.perturbed(controller.act(obs["agent_pos"], obs["environment_state"]))
             self.robot.send_action(dict(zip(ACTION_KEYS, action.tolist(), strict=True)))
         return max_steps
@@ -205,21 +217,26 @@ class DexSkillsSimEnv(gym.Env):
         """The task object's position and (x, y, z, w) quaternion (7,)."""
         return self.sim.body_pose(self._task.object_name)
 
-    def _observe(self) -> dict[str, np.ndarray]:
-        return self.observation_of(self.robot.get_observation())
+    def _observe(self, with_features: bool = True) -> dict[str, np.ndarray]:
+        return self.observation_of(self.robot.get_observation(), with_features)
 
-    def observation_of(self, robot_observation: dict[str, float]) -> dict[str, np.ndarray]:
+    def observation_of(self, robot_observation: dict[str, float], with_features: bool = True) -> dict[str, np.ndarray]:
         """The robot's latest observation in the release's layout and the object pose (with the
         start pose of the episode, the current one while the task is still setting up). Steps
-        the feature extractor: call once per control step."""
-        state, features = self._features.step(raw_frame(robot_observation))
+        the feature extractor: call once per control step. Without features (no
+        `haptic_features`), the extractor is not stepped: for the steps run at reset."""
+        frame = raw_frame(robot_observation)
+        if with_features:
+            state, features = self._features.step(frame)
+        else:
+            state, features = self._features.state_only(frame), None
         self._last_state = state
         pose = self.object_pose()
-        return {
-            "agent_pos": state.astype(np.float32),
-            "haptic_features": features.astype(np.float32),
-            "environment_state": np.concatenate([pose, getattr(self, "_start_pose", pose)]).astype(np.float32),
-        }
+        obs = {"agent_pos": state.astype(np.float32)}
+        if features is not None:
+            obs["haptic_features"] = features.astype(np.float32)
+        obs["environment_state"] = np.concatenate([pose, getattr(self, "_start_pose", pose)]).astype(np.float32)
+        return obs
 
     def _with_progress(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """`obs` with `skills_done`: how many of the task's skills have their goal met, in order."""

@@ -24,7 +24,6 @@ from scipy.spatial.transform import Rotation
 
 from lerobot_dexskills.layout import STATE_CONTACT, STATE_EE_POS
 from lerobot_dexskills.sim.robot_description import PALM_OFFSET
-from lerobot_dexskills.sim.scene import BOTTLE
 
 # Flange orientation of the palm-down grasp: columns are the palm x, y, z axes in the world.
 PALM_DOWN = np.array([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])

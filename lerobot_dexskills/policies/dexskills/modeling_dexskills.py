@@ -57,7 +57,7 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from lerobot_dexskills.evaluation.smoothing import CausalSmoother
 from lerobot_dexskills.layout import FEATURE_DIM, check_feature_layout
 from lerobot_dexskills.policies.dexskills.configuration_dexskills import (
-    ENV_STATE, HAPTIC_FEATURES, SKILLS_DONE, STATE, DexSkillsConfig,
+    ENV_STATE, HAPTIC_FEATURES, SKILLS_DONE, DexSkillsConfig,
 )
 from lerobot_dexskills.policies.dexskills.segmenter import MLP, FrozenClassifier, HapticSegmenter
 from lerobot_dexskills.skills import NUM_SKILLS, SKILLS, parse_skill_sequence
