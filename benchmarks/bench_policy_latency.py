@@ -94,7 +94,7 @@ def main() -> None:
         ("ACT state-only, n_action_steps=1", time_calls(act_policy, act_frames, args.calls)),
         ("ACT + processors", time_calls(act_policy, act_frames, args.calls, processors(act_policy, None))),
     ]
-    print(f"select_action latency, 1 CPU thread, batch 1, {args.calls} calls (target: dexskills p99 <= 2 ms)\n")
+    print(f"select_action latency, 1 CPU thread, batch 1, {args.calls} calls (target: dexskills p99 <= 1 ms with its processors, issue 14)\n")
     print("| policy | p50 ms | p99 ms | mean ms |\n|---|---|---|---|")
     for name, ms in rows:
         print(f"| {name} | {np.percentile(ms, 50):.3f} | {np.percentile(ms, 99):.3f} | {ms.mean():.3f} |")

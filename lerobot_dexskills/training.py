@@ -5,8 +5,11 @@ LeRobot's loader assembles every item from the Arrow table row by row (a few hun
 per second on 2 CPU cores), which starves a small haptic model. `InMemoryDataset` holds the
 dataset's columns as tensors and precomputes the delta-timestamp indices, then serves exactly
 the items `LeRobotDataset.__getitem__` would (`tests/test_policy_sim.py` compares every key of
-every item, over every episode boundary); everything else (sampler, policy, processors,
-optimiser, checkpoints, logging) is `lerobot-train`'s.
+every item, over every episode boundary). A batch is gathered once per column and handed to
+torch's `default_collate` as rows that point into it (`GatheredRow`), which it returns whole
+instead of cutting it into items and stacking them again (a third of a training step's time
+on the release before). Everything else (sampler, policy, processors, optimiser, checkpoints,
+logging) is `lerobot-train`'s.
 Only datasets without cameras fit this path; others should use `lerobot-train` directly.
 """
 
@@ -14,11 +17,13 @@ from __future__ import annotations
 
 import math
 import sys
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
+from torch.utils.data._utils.collate import default_collate, default_collate_fn_map
 
 from lerobot.datasets import LeRobotDataset
 from lerobot.datasets.feature_utils import get_delta_indices
@@ -92,17 +97,16 @@ class InMemoryDataset(torch.utils.data.Dataset):
         return len(self.dataset)
 
     def __getitem__(self, idx: int) -> dict[str, Any]:
-        return self.__getitems__([idx])[0]
+        return dict(self.__getitems__([idx])[0])
 
-    def __getitems__(self, indices: list[int]) -> list[dict[str, Any]]:
+    def __getitems__(self, indices: list[int]) -> list[GatheredRow]:
         """The items at `indices`, as torch's DataLoader asks for a batch: one gather per column
         for the whole batch instead of one per item and column."""
         at = torch.as_tensor(indices, dtype=torch.long)
-        columns = {k: (col[self.query[k][at]] if k in self.query else col[at]) for k, col in self.columns.items()}
-        columns.update({k: pad[at] for k, pad in self.padding.items()})
-        rows = {k: v.unbind(0) for k, v in columns.items()}
-        tasks = [self.tasks[t] for t in columns["task_index"].tolist()]
-        return [{**{k: r[i] for k, r in rows.items()}, "task": tasks[i]} for i in range(len(indices))]
+        batch: dict[str, Any] = {k: (col[self.query[k][at]] if k in self.query else col[at]) for k, col in self.columns.items()}
+        batch.update({k: pad[at] for k, pad in self.padding.items()})
+        batch["task"] = [self.tasks[t] for t in batch["task_index"].tolist()]
+        return [GatheredRow(batch, i) for i in range(len(indices))]
 
     def __getattr__(self, name: str) -> Any:  # meta, episodes, num_frames, ... of the wrapped dataset
         if name == "dataset":
@@ -128,3 +132,34 @@ def main(argv: list[str] | None = None) -> None:
     finally:
         lerobot_train.make_train_eval_datasets = make_datasets
         sys.argv = saved_argv
+
+
+class GatheredRow(Mapping):
+    """Item `i` of a batch that `InMemoryDataset.__getitems__` gathered column by column: a
+    read-only view whose values are that batch's row `i`."""
+
+    __slots__ = ("batch", "i")
+
+    def __init__(self, batch: dict[str, Any], i: int) -> None:
+        self.batch, self.i = batch, i
+
+    def __getitem__(self, key: str) -> Any:
+        return self.batch[key][self.i]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.batch)
+
+    def __len__(self) -> int:
+        return len(self.batch)
+
+
+def collate_gathered(rows: list[GatheredRow], *, collate_fn_map=None) -> dict[str, Any]:
+    """torch's collate for `GatheredRow`s: the gathered batch itself when the rows are all of it,
+    in order (what the DataLoader asks for); any other selection item by item, as for dicts."""
+    batch = rows[0].batch
+    if len(rows) == len(batch["task"]) and all(r.batch is batch and r.i == i for i, r in enumerate(rows)):
+        return batch
+    return default_collate([dict(r) for r in rows])
+
+
+default_collate_fn_map[GatheredRow] = collate_gathered  # torch's documented way to extend default_collate

@@ -16,7 +16,9 @@ from safetensors.torch import load_file
 
 from lerobot.datasets import LeRobotDataset
 from lerobot.datasets.factory import resolve_delta_timestamps
+from lerobot.optim.optimizers import AdamWConfig
 from lerobot.policies import make_pre_post_processors
+from torch.utils.data import default_collate
 from lerobot_dexskills.policies.dexskills.configuration_dexskills import ENV_STATE, HAPTIC_FEATURES, SKILLS_DONE, STATE, DexSkillsConfig
 from lerobot_dexskills.policies.dexskills.modeling_dexskills import DexSkillsPolicy
 from lerobot_dexskills.segmentation import load_policy, read_episodes
@@ -251,6 +253,40 @@ def test_in_memory_items_equal_lerobots_over_every_episode_boundary(sim):
             else:
                 assert got[k] == v, (i, k)
     assert bool(fast[0][f"{STATE}_is_pad"][0]) and not bool(fast[10][f"{STATE}_is_pad"].any())
+
+
+def test_the_dataloaders_batches_are_the_items_collated(sim):
+    """torch's DataLoader over `InMemoryDataset` (what lerobot-train builds) gives the batch that
+    collating LeRobot's own items gives, whole batches and any other selection of rows alike."""
+    cfg = DexSkillsConfig()
+    meta = LeRobotDataset(REPO_ID, root=sim).meta
+    ds = LeRobotDataset(REPO_ID, root=sim, delta_timestamps=resolve_delta_timestamps(cfg, meta))
+    fast = InMemoryDataset(ds)
+    order = torch.randperm(len(ds), generator=torch.Generator().manual_seed(0))[:37].tolist()
+    loader = torch.utils.data.DataLoader(fast, batch_size=len(order), sampler=order, num_workers=0)
+    rows = fast.__getitems__(order)
+    picked = [rows[i] for i in (5, 2, 30)]  # not the gathered batch in order: collated row by row
+    for got, indices in ((next(iter(loader)), order), (default_collate(picked), [order[i] for i in (5, 2, 30)])):
+        want = default_collate([ds[i] for i in indices])
+        assert set(got) == set(want)
+        for k, v in want.items():
+            assert torch.equal(got[k], v) if isinstance(v, torch.Tensor) else got[k] == v, k
+
+
+def test_the_optimiser_is_adamw_fused(sim):
+    """The policy's optimiser preset is LeRobot's AdamW on torch's fused kernel: the same update as
+    the per-tensor one, to float rounding."""
+    cfg = DexSkillsConfig(device="cpu")
+    preset = cfg.get_optimizer_preset()
+    params = {name: [torch.nn.Parameter(torch.randn(64, 32, generator=torch.Generator().manual_seed(1)))] for name in ("fused", "plain")}
+    fused, plain = preset.build(params["fused"]), AdamWConfig(**{k: v for k, v in vars(preset).items() if k != "fused"}).build(params["plain"])
+    assert fused.defaults["fused"] and not plain.defaults["fused"]
+    for step in range(5):
+        for name, opt in (("fused", fused), ("plain", plain)):
+            params[name][0].grad = torch.randn(64, 32, generator=torch.Generator().manual_seed(100 + step))
+            opt.step()
+    assert torch.allclose(params["fused"][0], params["plain"][0], atol=1e-6)
+    assert not torch.equal(params["fused"][0], torch.randn(64, 32, generator=torch.Generator().manual_seed(1)))
 
 
 def test_the_skill_bank_learns_no_rebuilt_edge_frames(tmp_path):

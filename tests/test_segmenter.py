@@ -8,7 +8,7 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from lerobot_dexskills.policies.dexskills.segmenter import MLP, HapticSegmenter, ResidualBlock, SegmenterOutput
+from lerobot_dexskills.policies.dexskills.segmenter import MLP, Dropout, HapticSegmenter, ResidualBlock, SegmenterOutput
 
 SMALL = {"encoder_dims": (32, 16), "latent_dim": 16, "label_decoder_dims": (12, 8)}
 
@@ -157,3 +157,17 @@ def test_recipe_dim_selection_drops_the_named_dims_in_frame_major_layout():
         f = (fr.feat[t][:, ch.feat_dims()] - ch.feat_mean) / ch.feat_std
         s = (fr.state[t][:, ch.state_dims()] - ch.state_mean) / ch.state_std
         np.testing.assert_allclose(w[:, j * (nf + ns):(j + 1) * (nf + ns)], np.concatenate([f, s], 1), rtol=1e-5)
+
+
+def test_dropout_is_inverted_dropout_on_uniform_noise():
+    """The segmenter's CPU dropout keeps each value with probability 1 - p, scaled by 1 / (1 - p),
+    so its mean is the input's; in eval mode (and so in the frozen acting graph) it is the identity."""
+    torch.manual_seed(0)
+    drop, x = Dropout(0.2), torch.full((512, 512), 3.0)
+    y = drop.train()(x)
+    kept = y != 0
+    assert abs(kept.float().mean().item() - 0.8) < 0.005
+    assert torch.allclose(y[kept], torch.full_like(y[kept], 3.0 / 0.8))
+    assert abs(y.mean().item() - 3.0) < 0.02
+    assert torch.equal(drop.eval()(x), x)
+    assert not torch.equal(drop.train()(x), y)  # a fresh mask every call

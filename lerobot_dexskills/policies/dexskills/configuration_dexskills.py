@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import NormalizationMode
-from lerobot.optim.optimizers import AdamWConfig
+from lerobot.optim.optimizers import AdamWConfig, OptimizerConfig
 from lerobot.optim.schedulers import CosineDecayWithWarmupSchedulerConfig, LRSchedulerConfig
 from torch.optim import Optimizer
 from torch.optim.lr_scheduler import LambdaLR
@@ -162,7 +162,8 @@ class DexSkillsConfig(PreTrainedConfig):
             outside what training saw the networks' outputs mean nothing (an input of 3e38 gave an
             infinite action); each clipped row counts as a fault.
 
-    Optimiser: AdamW (`optimizer_lr`, `optimizer_weight_decay`, `optimizer_grad_clip_norm`), cosine
+    Optimiser: AdamW (`optimizer_lr`, `optimizer_weight_decay`, `optimizer_grad_clip_norm`; torch's
+    fused kernel, `FusedAdamWConfig`), cosine
     decay with warm-up (`scheduler_warmup_steps`, `scheduler_decay_steps`, `scheduler_decay_lr`); the
     defaults are the recipe for 30 segmenter epochs of the release's primitives at batch 1024 (30 x
     `segmenter_update_every` passes of the data, about one segmenter epoch of warm-up), chosen on
@@ -344,7 +345,7 @@ class DexSkillsConfig(PreTrainedConfig):
         return tuple(k for k in self.input_features if k in (*self.segmenter_keys, *self.bank_keys))
 
     def get_optimizer_preset(self) -> AdamWConfig:
-        return AdamWConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay, grad_clip_norm=self.optimizer_grad_clip_norm)
+        return FusedAdamWConfig(lr=self.optimizer_lr, weight_decay=self.optimizer_weight_decay, grad_clip_norm=self.optimizer_grad_clip_norm)
 
     def get_scheduler_preset(self) -> LRSchedulerConfig:
         schedule = CosineDecayWithWarmupSchedulerConfig(
@@ -375,6 +376,17 @@ class DexSkillsConfig(PreTrainedConfig):
         if ENV_STATE in self.bank_keys and self.skill_bank_env_state_dims is not None and env.shape[0] < self.skill_bank_env_state_dims:
             raise ValueError(f"skill_bank_env_state_dims={self.skill_bank_env_state_dims} but {ENV_STATE} has {env.shape[0]} dims; "
                              "set it to at most that, or None (all)")
+
+
+@OptimizerConfig.register_subclass("dexskills_adamw")
+@dataclass
+class FusedAdamWConfig(AdamWConfig):
+    """LeRobot's AdamW with torch's fused kernel (`fused=True`, CPU and CUDA): the policy has ~300
+    small parameter tensors (20 skill MLPs, 20 termination heads, the segmenter), which the
+    default per-tensor loop updates one op at a time: 28 ms a skill-bank step on this CPU against
+    7 ms fused (`benchmarks/bench_training_step.py`). The same update rule."""
+
+    fused: bool = True
 
 
 @LRSchedulerConfig.register_subclass("dexskills_two_stage")

@@ -91,15 +91,13 @@ class SkillBank(nn.Module):
     def forward(self, obs: Tensor, skills: Tensor | np.ndarray) -> Tensor:
         """Actions [B, out_dim] of observations [B, in_dim], row i by the MLP of skill `skills[i]`."""
         ids = skills.cpu().numpy() if isinstance(skills, Tensor) else np.asarray(skills)
-        present = np.unique(ids)
-        if len(present) == 1:  # the usual case when acting: no gather / scatter
-            return self.mlps[int(present[0])](obs)
-        rows_of = torch.as_tensor(ids, device=obs.device)
-        out = obs.new_empty(obs.shape[0], self.mlps[0].out_dim)
-        for s in present.tolist():
-            rows = rows_of == s
-            out[rows] = self.mlps[s](obs[rows])
-        return out
+        present, counts = np.unique(ids, return_counts=True)
+        if len(present) <= 1:  # the usual case when acting (no gather / scatter), or no rows at all
+            return self.mlps[int(present[0]) if len(present) else 0](obs)
+        order = torch.as_tensor(np.argsort(ids, kind="stable"), device=obs.device)  # rows grouped by skill
+        chunks = obs.index_select(0, order).split(counts.tolist())
+        out = torch.cat([self.mlps[s](x) for s, x in zip(present.tolist(), chunks)])
+        return out.index_select(0, torch.argsort(order))  # back in the rows' order
 
 
 class DexSkillsPolicy(PreTrainedPolicy):

@@ -58,6 +58,19 @@ def _make_norm(norm: str | None, dim: int) -> nn.Module | None:
     raise ValueError(f"unknown norm {norm!r}; expected one of {NORMS}")
 
 
+class Dropout(nn.Dropout):
+    """`nn.Dropout` whose mask on CPU comes from uniform noise: the same inverted dropout (each
+    value kept with probability 1 - p and scaled by 1 / (1 - p)), drawn faster. torch's CPU
+    Bernoulli sampler runs on one thread (17 ms for a 1024 x 1024 activation here, against
+    7 ms for uniform noise), which made dropout half of the segmenter's forward pass in training
+    (`benchmarks/bench_training_step.py`). Other devices use torch's own kernel."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.training or self.p == 0 or x.device.type != "cpu":
+            return super().forward(x)
+        return x * (torch.rand_like(x) >= self.p) * (1.0 / (1.0 - self.p))
+
+
 class MLP(nn.Sequential):
     """Linear layers `in_dim -> dims[0] -> ... -> dims[-1]`, each followed by
     [norm] -> activation -> [dropout], except the last one when `final_activation` is False.
@@ -94,7 +107,7 @@ class MLP(nn.Sequential):
                     layers.append(n)
                 layers.append(make_activation(activation))
                 if dropout > 0:
-                    layers.append(nn.Dropout(dropout))
+                    layers.append(Dropout(dropout))
             prev = width
         super().__init__(*layers)
         self.in_dim, self.out_dim = in_dim, prev
@@ -115,7 +128,7 @@ class ResidualBlock(nn.Module):
         self.fc1 = nn.Linear(dim, dim)
         self.norm = _make_norm(norm, dim) or nn.Identity()
         self.act1 = make_activation(activation)
-        self.drop = nn.Dropout(dropout) if dropout > 0 else nn.Identity()
+        self.drop = Dropout(dropout) if dropout > 0 else nn.Identity()
         self.fc2 = nn.Linear(dim, dim)
         self.act2 = make_activation(activation)
 
