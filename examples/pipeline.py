@@ -3,7 +3,8 @@
     python examples/pipeline.py --raw-dir ../shared/dexskills --output outputs [--epochs N]
 
 1. `dexskills convert`: OUTPUT/converted/{primitives,long_horizon}
-2. `dexskills train` (LeRobot's training loop, dataset in memory) on the primitives only:
+2. `dexskills train` (LeRobot's training loop, dataset in memory) on the primitives only, the
+   segmenter on every batch:
    OUTPUT/train/checkpoints/last/pretrained_model
 3. `dexskills segment` + `dexskills evaluate` on the long-horizon recordings, which training
    never sees: OUTPUT/segmentation/{predictions.parquet, metrics.json, *.png}; the table pools
@@ -48,7 +49,11 @@ def main() -> None:
 
     shutil.rmtree(out / "train", ignore_errors=True)
     t = time.perf_counter()
-    step("train", *recommended_train_args(primitives, out / "train", num_frames=num_frames, epochs=args.epochs))
+    # This job segments: the segmenter's 30 epochs in 558 steps, learning from every batch. The closed
+    # loop's learns from every fourth, so that its skill bank, which learns from every batch, gets 4x
+    # the updates; no robot here acts with the release's 9-d command.
+    step("train", *recommended_train_args(primitives, out / "train", num_frames=num_frames, epochs=args.epochs,
+                                          segmenter_update_every=1))
     timings["train"] = time.perf_counter() - t
 
     ckpt = out / "train" / "checkpoints" / "last" / "pretrained_model"

@@ -34,7 +34,8 @@ QUICK = ("--policy.encoder_dims=[64,64]", "--policy.latent_dim=32", "--policy.la
 def train(method: str, primitives: Path, out: Path, epochs: float, quick: bool) -> float:
     num_frames = json.loads((primitives / "meta" / "info.json").read_text())["total_frames"]
     extra = (f"--policy.variant={method}", *(QUICK if quick else ()))
-    args = recommended_train_args(primitives, out / "train", num_frames=num_frames, epochs=epochs, extra=extra)
+    args = recommended_train_args(primitives, out / "train", num_frames=num_frames, epochs=epochs, segmenter_update_every=1,
+                                  extra=extra)  # segmentation only, as the pipeline's
     if method == "pretrained_ae":  # half the budget for the autoencoder, half for the label decoder
         steps = int(next(a for a in args if a.startswith("--steps=")).split("=")[1])
         args.append(f"--policy.pretrain_steps={steps // 2}")

@@ -36,21 +36,27 @@ RECOMMENDED_BATCH_SIZE = 1024
 
 
 def recommended_train_args(primitives: Path, output: Path, *, num_frames: int, epochs: float = RECOMMENDED_EPOCHS,
-                           processes: int = 1, extra: tuple[str, ...] = ()) -> list[str]:
+                           processes: int = 1, segmenter_update_every: int = DexSkillsConfig.segmenter_update_every,
+                           extra: tuple[str, ...] = ()) -> list[str]:
     """`dexskills train` flags for `epochs` segmenter passes over a primitives dataset of `num_frames`
     frames (`segmenter_update_every` times as many batches: the skill bank learns from every one; the
-    cosine schedule decays over the whole run; one checkpoint at the end). With `processes` ranks
-    (`train_command`) each takes an equal share of the batch, so the effective batch, the steps and
-    the schedule are the single process's."""
+    cosine schedule decays over the whole run; one checkpoint at the end). 1 trains the segmenter as
+    the default does with a quarter of the bank's updates, in about 60 % of the time: for a run
+    that only segments (the release, whose 9-d command no robot here executes). With `processes`
+    ranks (`train_command`) each takes an equal share of the batch, so the effective batch, the
+    steps and the schedule are the single process's."""
     if processes < 1 or RECOMMENDED_BATCH_SIZE % processes:
         raise ValueError(f"processes must divide the recommended batch of {RECOMMENDED_BATCH_SIZE}; got {processes}")
-    every = DexSkillsConfig.segmenter_update_every
+    if segmenter_update_every < 1:
+        raise ValueError(f"segmenter_update_every must be >= 1, got {segmenter_update_every}")
+    every = segmenter_update_every
     epoch = math.ceil(num_frames / RECOMMENDED_BATCH_SIZE) * every  # batches per segmenter epoch
     steps = math.ceil(epochs * num_frames / RECOMMENDED_BATCH_SIZE) * every
     return [
         "--policy.type=dexskills", "--policy.device=cpu", "--policy.push_to_hub=false",
         "--dataset.repo_id=local/dexskills_primitives", f"--dataset.root={primitives}",
         f"--output_dir={output}", f"--steps={steps}", f"--batch_size={RECOMMENDED_BATCH_SIZE // processes}", "--num_workers=0",
+        f"--policy.segmenter_update_every={every}",
         f"--policy.scheduler_warmup_steps={epoch}", f"--policy.scheduler_decay_steps={steps}", f"--save_freq={steps}",
         "--log_freq=20", "--wandb.enable=false", *extra,
     ]

@@ -85,6 +85,9 @@ def test_the_recipe_splits_its_batch_over_the_ranks(tmp_path):
     two = recommended_train_args(tmp_path, tmp_path / "o", num_frames=19_024, processes=2)
     assert f"--batch_size={RECOMMENDED_BATCH_SIZE}" in one and f"--batch_size={RECOMMENDED_BATCH_SIZE // 2}" in two
     assert [a for a in one if not a.startswith("--batch_size")] == [a for a in two if not a.startswith("--batch_size")]
+    steps = {every: int(next(a for a in recommended_train_args(tmp_path, tmp_path / "o", num_frames=19_024, segmenter_update_every=every)
+                             if a.startswith("--steps=")).split("=")[1]) for every in (1, 4)}
+    assert steps == {1: 558, 4: 2232} and "--policy.segmenter_update_every=4" in one  # 30 segmenter epochs either way
     with pytest.raises(ValueError, match="processes must divide the recommended batch of 1024; got 3"):
         recommended_train_args(tmp_path, tmp_path / "o", num_frames=19_024, processes=3)
     assert train_command(["--x"]) == [sys.executable, "-m", "lerobot_dexskills.cli", "train", "--x"]
