@@ -41,7 +41,7 @@ def recommended_train_args(primitives: Path, output: Path, *, num_frames: int, e
     """`dexskills train` flags for `epochs` segmenter passes over a primitives dataset of `num_frames`
     frames (`segmenter_update_every` times as many batches: the skill bank learns from every one; the
     cosine schedule decays over the whole run; one checkpoint at the end). 1 trains the segmenter as
-    the default does with a quarter of the bank's updates, in about 60 % of the time: for a run
+    the default does with a quarter of the bank's updates, in about 40 % of the time: for a run
     that only segments (the release, whose 9-d command no robot here executes). With `processes`
     ranks (`train_command`) each takes an equal share of the batch, so the effective batch, the
     steps and the schedule are the single process's."""

@@ -273,7 +273,7 @@ def test_the_dataloaders_batches_are_the_items_collated(sim):
             assert torch.equal(got[k], v) if isinstance(v, torch.Tensor) else got[k] == v, k
 
 
-def test_the_optimiser_is_adamw_fused(sim):
+def test_the_optimiser_is_adamw_fused():
     """The policy's optimiser preset is LeRobot's AdamW on torch's fused kernel: the same update as
     the per-tensor one, to float rounding."""
     cfg = DexSkillsConfig(device="cpu")

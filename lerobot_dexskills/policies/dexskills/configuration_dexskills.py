@@ -383,8 +383,8 @@ class DexSkillsConfig(PreTrainedConfig):
 class FusedAdamWConfig(AdamWConfig):
     """LeRobot's AdamW with torch's fused kernel (`fused=True`, CPU and CUDA): the policy has ~300
     small parameter tensors (20 skill MLPs, 20 termination heads, the segmenter), which the
-    default per-tensor loop updates one op at a time: 28 ms a skill-bank step on this CPU against
-    7 ms fused (`benchmarks/bench_training_step.py`). The same update rule."""
+    default per-tensor loop updates one op at a time: 28-42 ms a skill-bank step on this CPU
+    against 7 ms fused (`benchmarks/bench_training_step.py`). The same update rule."""
 
     fused: bool = True
 
