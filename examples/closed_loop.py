@@ -8,7 +8,8 @@
    DIR/sim/primitives. The experts act perturbed and the frames keep their own actions (DART):
    the bank sees how to recover from the drift its own skills leave, at each start and within
    the skill.
-2. `dexskills train` (LeRobot's training loop) on it: the segmenter as for the release, the skill
+2. `dexskills train` (LeRobot's training loop) on it: the segmenter as for the release without the
+   session-shift augmentation and with class-balanced labels (`SIM_SEGMENTER`), the skill
    bank acting with the robot's 18-d action: DIR/train/checkpoints/last/pretrained_model. Then
    `dexskills tune-termination`: the bank runs every primitive task (seeds from TUNE_SEED) and the
    termination heads are refit on its own executions, where its goals come later than the
@@ -65,6 +66,11 @@ DEV_SEED = 150_000  # development demonstrations that choose the offline decoder
 DECODERS = ("paper", "semi_markov")
 EVAL_SEED = 200_000  # evaluation seeds start here by default
 ACTION_NOISE = 0.05  # the primitives' DART noise: at 0.1 the expert's pre_grasp after the flip fell to 2/5
+# The segmenter as for the release, less what simulates the release's recording sessions: the
+# simulator's sensors read alike in every episode, so no per-window offset and gain, and its
+# rare skills (a 3-frame touch, a 6-frame pre_rotate) weigh as (share of frames) ** -0.5 in the label
+# loss. Chosen on the development demonstrations (seeds from DEV_SEED; README, "One-shot imitation").
+SIM_SEGMENTER = ("--policy.offset_noise_std=0", "--policy.scale_noise_std=0", "--policy.class_balance=0.5")
 METHODS = {  # name -> (plans, transition)
     "oracle_plan_oracle_transitions": ("oracle", "oracle"),
     "oracle_plan_auto": ("oracle", "auto"),
@@ -177,7 +183,7 @@ def main() -> None:
     train_dir = out / "train"
     shutil.rmtree(train_dir, ignore_errors=True)
     step("train", *recommended_train_args(primitives, train_dir, num_frames=result.frames, epochs=epochs,
-                                          extra=("--dataset.repo_id=local/dexskills_sim",)))
+                                          extra=("--dataset.repo_id=local/dexskills_sim", *SIM_SEGMENTER)))
     timings["train"] = time.perf_counter() - t
     t = time.perf_counter()
     ckpt = out / "tuned"

@@ -216,6 +216,33 @@ def test_termination_heads_learn_the_time_left_to_each_demonstrations_end():
         policy(batch)
 
 
+@pytest.mark.parametrize("balance", [0.0, 0.5, 1.0])
+def test_class_balance_weighs_each_skills_frames_by_its_share(balance):
+    policy = DexSkillsPolicy(tiny_config(class_balance=balance, dropout=0.0), dataset_meta=TwoEpisodes())
+    w = policy.class_weight
+    reach, grasp = skill("reach").index, skill("grasp").index
+    share = torch.tensor([0.8, 0.2])  # 40 and 10 of the 50 frames
+    expected = share ** -balance / (share * share ** -balance).sum()
+    torch.testing.assert_close(w[[reach, grasp]], expected)
+    torch.testing.assert_close((w[[reach, grasp]] * share).sum(), torch.tensor(1.0))  # mean 1 over the frames
+    if balance == 1.0:  # each skill weighs as much in total
+        torch.testing.assert_close(w[reach] * 40, w[grasp] * 10)
+    others = torch.ones(len(w), dtype=torch.bool)
+    others[[reach, grasp]] = False
+    assert (w[others] == (1.0 if balance == 0 else 0.0)).all()  # skills without frames carry no weight
+    # The label loss is the cross-entropy with these weights (unweighted at 0).
+    torch.manual_seed(0)
+    batch = train_batch(tasks=["reach"] * 6 + ["grasp"] * 2)
+    batch["episode_index"] = torch.tensor([0] * 6 + [1] * 2)
+    policy.eval()
+    x, _, _ = policy._windows(batch)
+    logits = policy.segmenter(x).logits
+    labels = policy._labels(batch)
+    expected_ce = torch.nn.functional.cross_entropy(logits, labels, weight=w if balance else None, label_smoothing=0.1)
+    stats = policy(batch)[1]
+    assert stats["classification_loss"] == pytest.approx(expected_ce.item(), rel=1e-5)
+
+
 @pytest.mark.parametrize("head", ["goal reached", "not reached", "untrained"])
 def test_auto_transition_follows_the_termination_head(head):
     meta = None if head == "untrained" else TwoEpisodes()

@@ -72,6 +72,11 @@ class DexSkillsConfig(PreTrainedConfig):
             source on unseen recordings.
         input_noise_std: i.i.d. Gaussian noise added to the input window only in training.
         label_smoothing: cross-entropy label smoothing.
+        class_balance: exponent of the inverse class-frequency weights of the label cross-entropy:
+            a skill's frames weigh (its share of the training frames) ** -class_balance, scaled to a
+            mean of 1 over the frames (0: unweighted, the paper; 1: every skill weighs as much in
+            total). A skill demonstrated in a few short episodes (a 3-frame touch) is otherwise
+            outweighed by its neighbours.
         label_padded_windows: train the label decoder on every frame, windows reaching before the
             episode's start included (edge-padded, as the first frames of every recording are when
             it is segmented); False: only windows of real frames. Frames whose target window
@@ -186,6 +191,7 @@ class DexSkillsConfig(PreTrainedConfig):
     scale_noise_std: float = 0.1
     input_noise_std: float = 0.1
     label_smoothing: float = 0.1
+    class_balance: float = 0.0
     label_padded_windows: bool = True
     reconstruction_weight: float = 1.0
     classification_weight: float = 1.0
@@ -259,7 +265,7 @@ class DexSkillsConfig(PreTrainedConfig):
             raise ValueError(f"excluded_feature_dims must lie in 0..{FEATURE_DIM - 1}, got {self.excluded_feature_dims}")
         if self.segmenter_norm not in (None, "layer", "batch"):
             raise ValueError(f"segmenter_norm must be 'layer', 'batch' or None, got {self.segmenter_norm!r}")
-        for name in ("offset_noise_std", "scale_noise_std", "input_noise_std"):
+        for name in ("offset_noise_std", "scale_noise_std", "input_noise_std", "class_balance"):
             if getattr(self, name) < 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if self.variant == "pretrained_ae" and not 0 <= self.pretrain_steps < self.scheduler_decay_steps:

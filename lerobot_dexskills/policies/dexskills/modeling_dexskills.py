@@ -154,6 +154,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         self._dataset_facts = tuple(f.clone() for f in facts) if dataset_meta is not None else None
         self.register_buffer("fabricated_index", _fabricated_frames(dataset_meta), persistent=False)
         self.register_buffer("episode_length", _episode_lengths(dataset_meta), persistent=False)
+        self.register_buffer("class_weight", _class_weights(dataset_meta, config.class_balance), persistent=False)
         self._plans_by_task = _read_plans(config.plans) if config.plans else None
         self.faults = 0
         self._online_classifier = FrozenClassifier(self.segmenter)  # a plain attribute: not in the state dict
@@ -235,7 +236,8 @@ class DexSkillsPolicy(PreTrainedPolicy):
             logits = self.segmenter.label_head(self.segmenter.label_trunk(out.latent.detach()))
         else:
             logits = out.logits
-        ce = F.cross_entropy(logits[labelled], labels[labelled], label_smoothing=cfg.label_smoothing) if labelled.any() else logits.sum() * 0
+        ce = F.cross_entropy(logits[labelled], labels[labelled], weight=self.class_weight if cfg.class_balance else None,
+                             label_smoothing=cfg.label_smoothing) if labelled.any() else logits.sum() * 0
         seg_loss = 0 if pretraining else cfg.classification_weight * ce  # pretraining: the reconstruction alone
         if out.reconstruction is not None and (cfg.variant != "pretrained_ae" or pretraining):
             mse = F.mse_loss(out.reconstruction[valid], target[valid]) if valid.any() else out.reconstruction.sum() * 0
@@ -611,19 +613,42 @@ class DexSkillsPolicy(PreTrainedPolicy):
                 self._advance(r, steps=-1)
 
 
+def _skill_episode_lengths(dataset_meta) -> dict[int, list[int]] | None:
+    """{skill index: frames of each episode whose task is that skill's name} (None without metadata)."""
+    if dataset_meta is None or getattr(dataset_meta, "episodes", None) is None:
+        return None
+    lengths: dict[int, list[int]] = {}
+    for tasks, length in zip(dataset_meta.episodes["tasks"], dataset_meta.episodes["length"]):
+        names = [t for t in tasks if t in _SKILL_BY_NAME]
+        if len(names) == 1:
+            lengths.setdefault(_SKILL_BY_NAME[names[0]], []).append(int(length))
+    return lengths
+
+
+def _class_weights(dataset_meta, exponent: float) -> Tensor:
+    """Cross-entropy weight of each skill: (its share of the training frames) ** -exponent, scaled
+    so that the mean weight over the training frames is 1 (ones without metadata or at 0)."""
+    lengths = _skill_episode_lengths(dataset_meta)
+    weights = torch.ones(NUM_SKILLS)
+    if lengths is None or exponent == 0:
+        return weights
+    frames = torch.zeros(NUM_SKILLS, dtype=torch.float64)
+    for s, ls in lengths.items():
+        frames[s] = sum(ls)
+    share = frames / frames.sum()
+    w = torch.where(frames > 0, share.clamp_min(1e-12) ** -exponent, torch.zeros_like(share))
+    return (w / (w * share).sum()).float()
+
+
 def _skill_facts(dataset_meta, fps: int) -> tuple[Tensor, Tensor, Tensor, Tensor]:
     """Median, shortest and longest demonstrated duration (s) and number of episodes of each
     skill (`SKILL_FACTS`), from episodes whose task is a skill name (durations default to
     DEFAULT_SKILL_DURATION_S; counts are -1 without metadata)."""
     durations = torch.full((NUM_SKILLS,), DEFAULT_SKILL_DURATION_S)
     shortest, longest = durations.clone(), durations.clone()
-    if dataset_meta is None or getattr(dataset_meta, "episodes", None) is None:
+    lengths = _skill_episode_lengths(dataset_meta)
+    if lengths is None:
         return durations, shortest, longest, torch.full((NUM_SKILLS,), -1, dtype=torch.long)
-    lengths: dict[int, list[int]] = {}
-    for tasks, length in zip(dataset_meta.episodes["tasks"], dataset_meta.episodes["length"]):
-        names = [t for t in tasks if t in _SKILL_BY_NAME]
-        if len(names) == 1:
-            lengths.setdefault(_SKILL_BY_NAME[names[0]], []).append(int(length))
     episodes = torch.zeros(NUM_SKILLS, dtype=torch.long)
     for s, ls in lengths.items():
         durations[s], shortest[s], longest[s], episodes[s] = float(np.median(ls)) / fps, min(ls) / fps, max(ls) / fps, len(ls)
