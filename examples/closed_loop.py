@@ -20,8 +20,8 @@
    accuracy, then mean IoU: DIR/segmentation_dev/<decoder>). Then one demonstration of each
    long-horizon task (seeds from DEMO_SEED, never used for training or choosing; the first of
    DEMO_ATTEMPTS seeds the expert succeeds on) is segmented with it by `dexskills segment`: a
-   plan per task (DIR/plans.json; predicted runs shorter than half their skill's median
-   demonstrated duration are no plan steps, `segmentation.plan_from_labels`), scored against the
+   plan per task (DIR/plans.json; predicted runs shorter than half their skill's shortest
+   demonstration are no plan steps, `segmentation.plan_from_labels`), scored against the
    demonstration's ground truth (DIR/segmentation). A task whose expert failed every attempt has
    no plan: (c) scores 0 there and results.json lists it under "undemonstrated".
 4. Execution in LeRobot's evaluation loop (`eval_policy_all`, rendering off) on seeds from S,

@@ -206,14 +206,16 @@ def predictions_frame(preds: list[EpisodePrediction]) -> pd.DataFrame:
     ], ignore_index=True)
 
 
-MIN_PLAN_FRACTION = 0.5  # a predicted run shorter than this fraction of its skill's median duration is no plan step
+MIN_PLAN_FRACTION = 0.5  # a predicted run shorter than this fraction of its skill's shortest demonstration is no plan step
 
 
 def plan_min_frames(policy: DexSkillsPolicy) -> np.ndarray:
     """Per skill, the shortest predicted run that `plan_from_labels` keeps as a plan step (frames):
-    `MIN_PLAN_FRACTION` of the skill's median demonstrated duration, so a 0.3 s simulated touch and
-    a 3 s human wipe are judged alike."""
-    return MIN_PLAN_FRACTION * policy.skill_duration_s.cpu().numpy() * policy.config.fps
+    `MIN_PLAN_FRACTION` of the skill's shortest demonstration, so a 0.3 s simulated touch and a 3 s
+    human wipe are judged alike, and a skill whose starts differ tenfold (a 6-frame pre-grasp from
+    the bottle's side start, 41 frames the median) keeps its quick ones. Chosen over half the median
+    on the closed loop's development demonstrations (README, "One-shot imitation")."""
+    return MIN_PLAN_FRACTION * policy.skill_shortest_s.cpu().numpy() * policy.config.fps
 
 
 def plan_from_labels(labels: np.ndarray, min_frames: np.ndarray | float) -> list[int]:

@@ -125,12 +125,12 @@ def test_plan_from_labels_drops_short_flickers():
         plan_from_labels(np.array([], dtype=int), 10)
 
 
-def test_plan_min_frames_is_half_each_skills_median_duration():
+def test_plan_min_frames_is_half_each_skills_shortest_demonstration():
     import torch
 
-    durations = torch.linspace(0.2, 4.0, 20)  # s: what a trained policy holds in skill_duration_s
-    policy = SimpleNamespace(skill_duration_s=durations, config=SimpleNamespace(fps=20))
-    np.testing.assert_allclose(plan_min_frames(policy), 0.5 * durations.numpy() * 20)
+    shortest = torch.linspace(0.2, 4.0, 20)  # s: what a trained policy holds in skill_shortest_s
+    policy = SimpleNamespace(skill_shortest_s=shortest, skill_duration_s=4 * shortest, config=SimpleNamespace(fps=20))
+    np.testing.assert_allclose(plan_min_frames(policy), 0.5 * shortest.numpy() * 20)
 
 
 def test_head_loss_is_exact_where_the_goal_was_met_and_a_bound_where_not():
