@@ -16,7 +16,7 @@ from lerobot.utils.feature_utils import build_dataset_frame, combine_feature_dic
 
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS, make_release_observation_processor, release_dataset_features
 from lerobot_dexskills.robots.ur5_allegro.hardware.errors import HardwareFault
-from tests.hardware.conftest import make_rig_robot
+from tests.hardware.conftest import TEST_HARDWARE, make_rig_robot
 
 UP = dict.fromkeys(ACTION_KEYS, 0.0) | {"ee.delta.z": 0.005, "finger0.delta.z": -0.001}
 
@@ -119,8 +119,9 @@ def test_faults_end_stopped_with_one_clear_error(rig_robot, fault, message):
         rig.ur.send("drop")
         rig.control.connected = False
     time.sleep(0.4)
+    deadline = time.monotonic() + 3 * TEST_HARDWARE.tactile_timeout_s  # a stall is a fault after the timeout
     with pytest.raises(HardwareFault, match=message):
-        for _ in range(20):
+        while time.monotonic() < deadline:
             robot.get_observation()
             robot.send_action(UP)
             time.sleep(0.02)
