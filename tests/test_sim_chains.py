@@ -9,6 +9,7 @@ import pytest
 
 from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
 from lerobot_dexskills.envs.tasks import TASKS
+from lerobot_dexskills.layout import FEATURE_NAMES
 from lerobot_dexskills.recording import record_episode, task_groups
 from lerobot_dexskills.skills import TASKS as TABLE_II
 from lerobot_dexskills.skills import skill
@@ -110,4 +111,26 @@ def test_a_goal_is_judged_from_where_its_skill_began():
     env.reset(seed=5)
     current = env._task.current
     assert current.ref_pos[2] > current.half_height + 0.01  # the grasp left it raised 1 cm
+    env.close()
+
+
+@pytest.mark.parametrize("task", ["grasp", "wipe_forth_in_task_d_step3"])
+def test_primitive_starts_with_the_velocities_its_preceding_experts_leave(task):
+    """The experts run at reset hand over mid-motion, as the previous skill of a long-horizon task
+    does: the first frame's EE velocity is that motion's (continuous with the next frame's),
+    never the zeros of a recording that starts at rest. A task without preceding skills starts
+    at rest."""
+    vel = [FEATURE_NAMES.index(f"ee_vel_{a}") for a in "xyz"]
+    env = DexSkillsSimEnv(task, render_mode=None)
+    obs, _ = env.reset(seed=3)
+    expert = env.task_spec.expert()
+    first = obs["haptic_features"][vel]
+    obs, *_ = env.step(expert.act(obs["agent_pos"], obs["environment_state"]))
+    second = obs["haptic_features"][vel]
+    assert np.linalg.norm(first) > 0.1, first
+    assert np.linalg.norm(second - first) < 0.5 * np.linalg.norm(first), (first, second)
+    env.close()
+    env = DexSkillsSimEnv("reach", render_mode=None)
+    obs, _ = env.reset(seed=3)
+    assert np.abs(obs["haptic_features"][vel]).max() < 1e-6
     env.close()

@@ -27,6 +27,7 @@ same noise for the episode's own steps.
 from __future__ import annotations
 
 import os
+from collections import deque
 from collections.abc import Callable
 
 import gymnasium as gym
@@ -36,7 +37,7 @@ from scipy.spatial.transform import Rotation
 
 from lerobot_dexskills.envs.scripted import ScriptedController
 from lerobot_dexskills.envs.tasks import Task, make_task
-from lerobot_dexskills.features import HapticFeatureExtractor
+from lerobot_dexskills.features import LAG, HapticFeatureExtractor
 from lerobot_dexskills.layout import FEATURE_DIM, STATE_DIM
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS, UR5Allegro, UR5AllegroConfig, raw_frame
 from lerobot_dexskills.sim.robot_description import EE_LINK
@@ -84,6 +85,7 @@ class DexSkillsSimEnv(gym.Env):
             raise ValueError("dexskills_sim: the robot passed in must be connected")
         self.sim = self.robot.backend
         self._features = HapticFeatureExtractor()
+        self._prep_samples: deque[dict[str, np.ndarray]] = deque(maxlen=LAG)  # see run_expert
         self._renderer: mujoco.Renderer | None = None
         m = self.sim.model
         self._flange = m.site(EE_LINK).id
@@ -190,12 +192,20 @@ class DexSkillsSimEnv(gym.Env):
     def run_expert(self, controller: ScriptedController, done: Callable[[], bool], max_steps: int) -> int:
         """Act with `controller` through the robot (as an episode would) until `done()` or
         `max_steps`: how a task reaches a starting state that needs a skill done first, e.g. a
-        grasp, never by teleporting an object into the hand. Returns the steps taken."""
+        grasp, never by teleporting an object into the hand. Returns the steps taken.
+
+        Its last LAG samples become the feature history the episode's first frames are computed
+        against (`reset`): a skill handed over mid-motion starts with the velocities of that
+        motion, as it does after the previous skill in a long-horizon task, not with the zeros
+        of a recording that starts at rest."""
         self._features.reset()
+        self._prep_samples.clear()
         for step in range(max_steps):
             if done():
                 return step
-            obs = self._observe(with_features=False)  # the experts act on the state and the object pose
+            robot_observation = self.robot.get_observation()
+            self._prep_samples.append(raw_frame(robot_observation))
+            obs = self.observation_of(robot_observation, with_features=False)  # the experts act on the state and the object pose
             action = self.perturbed(controller.act(obs["agent_pos"], obs["environment_state"]))
             self.robot.send_action(dict(zip(ACTION_KEYS, action.tolist(), strict=True)))
         return max_steps
@@ -254,9 +264,12 @@ class DexSkillsSimEnv(gym.Env):
             raise ValueError(f"dexskills_sim reset: action_noise is a fraction of the per-step caps in [0, 1), got {noise}")
         self._noise_std = noise * np.r_[self.action_space.high[:6], np.zeros(len(ACTION_KEYS) - 6)]
         self._noise_rng = np.random.default_rng(None if seed is None else [seed, NOISE_STREAM])
+        self._prep_samples.clear()
         self._task.reset(self, self.np_random)  # may run an expert (targets then stay as it left them)
         mujoco.mj_forward(self.sim.model, self.sim.data)
         self._features.reset()
+        for sample in self._prep_samples:  # the experts' last samples: the velocities they leave (run_expert)
+            self._features.step(sample)
         self._start_pose = self.object_pose()
         obs = self._observe()
         success = self._task.is_success(self)
