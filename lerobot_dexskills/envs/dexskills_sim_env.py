@@ -198,8 +198,6 @@ class DexSkillsSimEnv(gym.Env):
         against (`reset`): a skill handed over mid-motion starts with the velocities of that
         motion, as it does after the previous skill in a long-horizon task, not with the zeros
         of a recording that starts at rest."""
-        self._features.reset()
-        self._prep_samples.clear()
         for step in range(max_steps):
             if done():
                 return step
