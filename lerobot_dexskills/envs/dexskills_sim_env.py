@@ -35,7 +35,9 @@ import mujoco
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from lerobot_dexskills.envs.prep_cache import PREP_CACHE, PrepCache
 from lerobot_dexskills.envs.scripted import ScriptedController
+from lerobot_dexskills.envs.sim_skill import ChainExpert
 from lerobot_dexskills.envs.tasks import Task, make_task
 from lerobot_dexskills.features import LAG, HapticFeatureExtractor
 from lerobot_dexskills.layout import FEATURE_DIM, STATE_DIM
@@ -101,6 +103,8 @@ class DexSkillsSimEnv(gym.Env):
         self.action_space = gym.spaces.Box(-limit, limit, dtype=np.float32)
         self._noise_std = np.zeros(len(ACTION_KEYS))  # set by reset(options={"action_noise": f})
         self._placements: dict[bytes, np.ndarray] = {}  # `move_hand`: pose -> joint angles, oldest first
+        # Where the experts run at reset resume from when another task started alike (None: always run).
+        self.prep_cache: PrepCache | None = PREP_CACHE
 
     # --- simulator helpers the tasks use -------------------------------------------------
     def object_pos(self, name: str) -> np.ndarray:
@@ -207,6 +211,37 @@ class DexSkillsSimEnv(gym.Env):
             action = self.perturbed(controller.act(obs["agent_pos"], obs["environment_state"]))
             self.robot.send_action(dict(zip(ACTION_KEYS, action.tolist(), strict=True)))
         return max_steps
+
+    def run_prep(self, task: Task, expert: ChainExpert) -> int:
+        """`run_expert` of `task`'s chain of preceding skills, judged by the task, within its
+        `prep_budget`; resumed from `prep_cache` where a run that started alike reached a
+        skill boundary (the same result either way). Returns the steps taken."""
+        if self.prep_cache is None:
+            return self.run_expert(expert, lambda: task.is_success(self), task.prep_budget)
+        return self.prep_cache.run(self, task, expert)
+
+    def start_key(self, expert: ChainExpert) -> bytes:
+        """Everything a run of `expert` from here depends on, as bytes (`prep_cache`): the robot's
+        configuration (the scene has none), simulator, robot and noise state, the chain's start."""
+        _, flange_rot, expert_rng = expert.boundary_state()
+        q_target, tactile, _ = self.robot.control_state()
+        arrays = (self.sim.physics_state(), q_target, tactile, self._noise_std, flange_rot)
+        text = repr((self.robot.config, self._noise_rng.bit_generator.state, expert_rng, expert.start_hand))
+        return b"".join(np.asarray(a, dtype=np.float64).tobytes() for a in arrays) + text.encode()
+
+    def boundary_state(self) -> tuple:
+        """The env's state between two steps of `run_expert`, for `restore_boundary_state`."""
+        return (self.sim.checkpoint(), self.robot.control_state(), list(self._prep_samples),
+                self._noise_rng.bit_generator.state, self._last_state.copy())  # fmt: skip
+
+    def restore_boundary_state(self, state: tuple) -> None:
+        checkpoint, control, samples, noise_state, last_state = state
+        self.sim.restore(checkpoint)
+        self.robot.restore_control_state(control)
+        self._prep_samples.clear()
+        self._prep_samples.extend(samples)
+        self._noise_rng.bit_generator.state = noise_state
+        self._last_state = last_state.copy()
 
     def perturbed(self, action: np.ndarray) -> np.ndarray:
         """`action` plus this episode's action noise (module docstring); unchanged without it."""

@@ -140,6 +140,18 @@ class ChainExpert(ScriptedController):
     def skill(self) -> str:
         return self.skills[max(self.k, 0)].name
 
+    def boundary_state(self) -> tuple:
+        """All that carries over once skill `k`'s goal is met (its expert is then replaced): the
+        skill index, the integrated wrist orientation and the random state, for `resume`."""
+        return self.k, self.flange_rot.copy(), self.rng.bit_generator.state if self.rng else None
+
+    def resume(self, state: tuple) -> None:
+        """Continue from `boundary_state()` of a chain that starts with the same skills."""
+        self.k, flange_rot, rng_state = state
+        self.flange_rot, self.current = flange_rot.copy(), None
+        if rng_state is not None:
+            self.rng.bit_generator.state = rng_state
+
     def act(self, state: np.ndarray, object_pose: np.ndarray) -> np.ndarray:
         k = min(self.progress(), len(self.skills) - 1)
         if k != self.k:

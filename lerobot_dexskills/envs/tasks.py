@@ -113,7 +113,7 @@ class Task:
         if self.prep:  # the preceding skills' chain, judged as an episode's is
             self._begin_chain(env, self.prep, self.to_flip[: len(self.prep)])
             expert = ChainExpert(self.chain, lambda: self.skills_done, self._flange_rot, prep_rng)
-            self.prepared = env.run_expert(expert, lambda: self.is_success(env), self.prep_budget) < self.prep_budget
+            self.prepared = env.run_prep(self, expert) < self.prep_budget
             self._flange_rot = expert.flange_rot  # where the chain left the wrist
         self._begin_chain(env, self.skills, self.to_flip[len(self.prep) :])
 
@@ -141,10 +141,14 @@ class Task:
     def is_success(self, env: DexSkillsSimEnv) -> bool:
         """Judge the current skill's goal (once per step); the next skill begins when it is met."""
         if self.skills_done < len(self.chain) and self.chain[self.skills_done].met(env):
-            self.skills_done += 1
-            if self.skills_done < len(self.chain):
-                self.chain[self.skills_done].begin(env)
+            self.advance_to(env, self.skills_done + 1)
         return self.skills_done == len(self.chain)
+
+    def advance_to(self, env: DexSkillsSimEnv, done: int) -> None:
+        """`done` skills have their goal met: the next one (if any) begins now."""
+        self.skills_done = done
+        if done < len(self.chain):
+            self.chain[done].begin(env)
 
     def expert(self) -> ChainExpert:
         """The scripted expert of this episode (call after reset): the skills' experts in

@@ -6,9 +6,14 @@ the scene's MuJoCo contact sensors, one per fingertip pad (net contact force, se
 `sim.scene`), turned into the force on the fingertip in its own frame: what a 3-axis
 magnetic tactile sensor reports. They are sampled once per control period, at its last
 physics step.
+
+`checkpoint()` / `restore()` return the simulator exactly to a state it was in
+(`envs.prep_cache` resumes the experts run at reset from there).
 """
 
 from __future__ import annotations
+
+import copy
 
 import mujoco
 import numpy as np
@@ -19,6 +24,7 @@ from lerobot_dexskills.sim.scene import ARM_HOME, build_model
 
 
 HOME_Q = np.array([*ARM_HOME, *np.zeros(len(HAND_JOINTS))])  # arm at home, hand open
+INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION  # the physics state, warm starts included
 
 
 class MujocoBackend:
@@ -91,6 +97,23 @@ class MujocoBackend:
         for i in range(1, self.substeps + 1):
             self.data.ctrl[self._act] = start + (q_target - start) * (i / self.substeps)
             mujoco.mj_step(self.model, self.data)
+
+    def physics_state(self) -> np.ndarray:
+        """The integration state and the sleep counters (a copy): what the simulation from
+        here depends on, as a key (`envs.prep_cache`)."""
+        state = np.empty(mujoco.mj_stateSize(self.model, INTEGRATION))
+        mujoco.mj_getState(self.model, self.data, state, INTEGRATION)
+        return np.concatenate([state, self.data.tree_asleep])
+
+    def checkpoint(self) -> mujoco.MjData:
+        """A copy of the whole simulator state for `restore()` (~0.6 MB). Not the integration
+        state alone: after `mj_step` the positions, sensors and contacts lag it by a step, and
+        the sleep state (on, `sim.scene`) is not part of it."""
+        return copy.copy(self.data)
+
+    def restore(self, checkpoint: mujoco.MjData) -> None:
+        """Return to `checkpoint()`: every quantity the same, bit for bit."""
+        mujoco.mj_copyData(self.data, self.model, checkpoint)
 
     def disconnect(self) -> None:
         self.model = self.data = None

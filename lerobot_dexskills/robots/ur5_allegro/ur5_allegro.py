@@ -197,6 +197,15 @@ class UR5Allegro(Robot):
         self._q_target = self.backend.read().q
         self.tactile.reset()
 
+    def control_state(self) -> tuple:
+        """What the robot carries from one step to the next besides its devices' state (the
+        held target, the tactile filter, the last observation), for `restore_control_state`."""
+        return self._q_target.copy(), self.tactile.filtered_n.copy(), self.last_observation
+
+    def restore_control_state(self, state: tuple) -> None:
+        q_target, filtered_n, self.last_observation = state
+        self._q_target, self.tactile.filtered_n[:] = q_target.copy(), filtered_n
+
     def _require_connected(self) -> None:
         if not self.is_connected:
             raise DeviceNotConnectedError(f"{self} is not connected: call `connect()` first")
