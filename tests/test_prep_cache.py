@@ -11,7 +11,8 @@ from lerobot_dexskills.envs.prep_cache import PrepCache
 
 # One context of task E: the reach and the bottle's flip run at every reset; the lift's start
 # extends the pre-grasp's by two skills, the shake's the lift's by one (from a held bottle).
-SHORTER, LONGER, HELD = "pre_grasp_in_task_e_step2", "lift_with_grasp_in_task_e_step4", "shake_up_in_task_e_step5"
+SHORTER, LONGER = "pre_grasp_in_task_e_step2", "lift_with_grasp_in_task_e_step4"
+HELD = "shake_up_in_task_e_step5"
 
 
 @pytest.fixture(autouse=True)
@@ -29,7 +30,7 @@ def _episode(task: str, seed: int, cache: PrepCache | None, noise: float = 0.0, 
         env._task.prep_budget = budget
     obs, _ = env.reset(seed=seed, options={"action_noise": noise})
     q_target, tactile, _ = env.robot.control_state()
-    samples = [v for sample in env._prep_samples for v in sample.values()]  # the velocities the episode starts with
+    samples = [v for sample in env._prep_samples for v in sample.values()]  # the velocities it starts with
     start = (env._task.prepared, env.sim.data.qpos.copy(), env.sim.data.qvel.copy(), env.sim.data.time, q_target,
              tactile, *samples)  # fmt: skip
     expert, frames = env._task.expert(), [obs]

@@ -76,7 +76,8 @@ class PrepCache:
             before = task.skills_done
             finished = task.is_success(env)
             if task.skills_done > before and step > 0:  # (at step 0 the start itself, already known)
-                self._keep(key(task.skills_done), Boundary(step, env.boundary_state(), expert.boundary_state()))
+                boundary = Boundary(step, env.boundary_state(), expert.boundary_state())
+                self._keep(key(task.skills_done), boundary)
             return finished
 
         return first + env.run_expert(expert, judged, budget - first)
