@@ -27,7 +27,7 @@ same noise for the episode's own steps.
 from __future__ import annotations
 
 import os
-from collections import deque
+from collections import OrderedDict, deque
 from collections.abc import Callable
 
 import gymnasium as gym
@@ -48,7 +48,10 @@ from lerobot_dexskills.sim.scene import BOTTLE, N_SPHERES, OBJECTS, PACKAGE, PAC
 ENV_STATE_DIM = 14  # object pose now (7), object pose at the episode's start (7)
 NOISE_STREAM = 0xDA27  # the action noise's seed is (reset seed, this): placements are the noise-free episode's
 TURN_STEPS = 20  # `move_hand(turned_from=...)`: the in-place wrist turn in this many IK targets
-PLACEMENTS_KEPT = 16  # `move_hand` solutions remembered per env (most tasks start from one fixed pose)
+# `move_hand` solutions remembered, by IK parameters and pose, for every env of the process: most
+# tasks start from one fixed pose, the bottle's side grasp from one per placement (i.e. per seed).
+_PLACEMENTS: OrderedDict[bytes, np.ndarray] = OrderedDict()
+PLACEMENTS_KEPT = 256
 
 
 class DexSkillsSimEnv(gym.Env):
@@ -102,7 +105,6 @@ class DexSkillsSimEnv(gym.Env):
                          + [config.max_fingertip_step_m] * 12, dtype=np.float32)  # fmt: skip
         self.action_space = gym.spaces.Box(-limit, limit, dtype=np.float32)
         self._noise_std = np.zeros(len(ACTION_KEYS))  # set by reset(options={"action_noise": f})
-        self._placements: dict[bytes, np.ndarray] = {}  # `move_hand`: pose -> joint angles, oldest first
         # Where the experts run at reset resume from when another task started alike (None: always run).
         self.prep_cache: PrepCache | None = PREP_CACHE
 
@@ -170,13 +172,14 @@ class DexSkillsSimEnv(gym.Env):
         joints `hand`, the same solution whatever pose the robot was in. With `turned_from`
         (a flange orientation), the solution the wrist reaches turning from it in place: the
         arm branch a chain that turns the wrist between skills stays on (`envs.reorient`)."""
-        key = b"".join(np.asarray(a, dtype=np.float64).tobytes() for a in (flange_pos, flange_rot, hand, *(
-            () if turned_from is None else (turned_from,))))  # fmt: skip
-        if key not in self._placements:  # the IK from afar is deterministic: solved once per pose
-            if len(self._placements) >= PLACEMENTS_KEPT:
-                del self._placements[next(iter(self._placements))]
-            self._placements[key] = self._solve_placement(flange_pos, flange_rot, hand, turned_from)
-        self.sim.set_robot(self._placements[key])
+        key = repr(self.robot.kinematics.ik).encode() + b"".join(np.asarray(a, dtype=np.float64).tobytes() for a in (
+            flange_pos, flange_rot, hand, *(() if turned_from is None else (turned_from,))))  # fmt: skip
+        if key not in _PLACEMENTS:  # the IK from afar is deterministic: solved once per pose
+            _PLACEMENTS[key] = self._solve_placement(flange_pos, flange_rot, hand, turned_from)
+            if len(_PLACEMENTS) > PLACEMENTS_KEPT:
+                _PLACEMENTS.popitem(last=False)
+        _PLACEMENTS.move_to_end(key)
+        self.sim.set_robot(_PLACEMENTS[key])
         self.robot.sync_targets()
 
     def _solve_placement(self, flange_pos: np.ndarray, flange_rot: np.ndarray, hand: np.ndarray,

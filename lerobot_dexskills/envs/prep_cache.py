@@ -9,7 +9,8 @@ every skill boundary a run reaches (simulator, robot, env and the expert chain's
 keyed by everything the run depended on when it started (`DexSkillsSimEnv.start_key`) and the
 skills met so far. A later run that starts alike resumes from the furthest boundary it shares
 and goes on exactly as it would have without the cache (tests compare episodes value for value).
-An entry is ~20 kB; past `capacity` the least recently used go first.
+An entry holds a copy of the simulator's data (~0.6 MB, `MujocoBackend.checkpoint`); past
+`capacity` the least recently used go first.
 """
 
 from __future__ import annotations
@@ -35,7 +36,7 @@ class Boundary(NamedTuple):
 class PrepCache:
     """Skill boundaries of the runs at reset, by (start key, the skills so far); see module docstring."""
 
-    def __init__(self, capacity: int = 4096):
+    def __init__(self, capacity: int = 1024):
         self.capacity = capacity
         self._boundaries: OrderedDict[tuple, Boundary] = OrderedDict()
         self.resumed_steps = 0  # steps not simulated again (for benchmarks)
