@@ -143,7 +143,7 @@ class ChainExpert(ScriptedController):
     def boundary_state(self) -> tuple:
         """All that carries over once skill `k`'s goal is met (its expert is then replaced): the
         skill index, the integrated wrist orientation and the random state, for `resume`."""
-        return self.k, self.flange_rot.copy(), self.rng.bit_generator.state if self.rng else None
+        return self.k, self.flange_rot.copy(), None if self.rng is None else self.rng.bit_generator.state
 
     def resume(self, state: tuple) -> None:
         """Continue from `boundary_state()` of a chain that starts with the same skills."""
