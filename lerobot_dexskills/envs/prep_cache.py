@@ -54,7 +54,7 @@ class PrepCache:
         start = env.start_key(expert)
         skills = [(type(s).__name__, s.obj, s.lying) for s in task.chain]
         key = lambda done: (start, tuple(skills[:done]))  # noqa: E731
-        resumed, first = 0, 0
+        first = 0  # the step resumed from (boundaries are kept from step 1 on: 0 means a fresh run)
         for done in range(len(skills), 0, -1):
             boundary = self._boundaries.get(key(done))
             if boundary is not None and boundary.step < budget:
@@ -65,14 +65,14 @@ class PrepCache:
                 self.resumed_steps += boundary.step
                 if done == len(skills):
                     return boundary.step
-                resumed, first = done, boundary.step
+                first = boundary.step
                 break
         steps = itertools.count(first)
 
         def judged() -> bool:
             """The task's judgement of this step, keeping each new boundary it reaches."""
             step = next(steps)
-            if resumed and step == first:
+            if first and step == first:
                 return False  # judged when the boundary was reached
             before = task.skills_done
             finished = task.is_success(env)
