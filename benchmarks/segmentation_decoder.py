@@ -2,9 +2,9 @@
 
     python benchmarks/segmentation_decoder.py --policy CKPT [CKPT ...] --dataset CONVERTED/long_horizon
 
-For every candidate (the paper's smoothing and a grid of semi-Markov settings, all through
-the policy's own `offline_decoder` code, `segmentation.offline_labels`) and every recording R,
-the candidate is chosen on the other recordings (highest mean of pooled accuracy and mean IoU)
+For every candidate of `dexskills choose-decoder` (`decoder_choice.candidates()`: the paper's
+smoothing and a grid of semi-Markov settings, all through the policy's own `offline_labels`) and
+every recording R, the candidate is chosen on the other recordings (its `score`, as the command)
 and scored on R alone: a recording's number never comes from a choice it took part in. Per
 checkpoint it prints the held-out score of "choose by LORO" beside the paper's decoder (per
 recording, mean, worst), then what the choice is on all recordings (the config to ship).
@@ -14,30 +14,12 @@ The segmenter's probabilities are computed once per checkpoint.
 from __future__ import annotations
 
 import argparse
-import itertools
-from dataclasses import replace
 
 import numpy as np
 
+from lerobot_dexskills.decoder_choice import candidates, decoded, score
 from lerobot_dexskills.evaluation.metrics import pooled_and_per_episode
-from lerobot_dexskills.segmentation import load_policy, offline_labels, read_episodes, predict_episode
-
-GRID = {
-    "decoder_duration_log_std": (0.4, 0.6, 0.9),
-    "decoder_duration_weight": (1.0, 3.0, 10.0),
-    "decoder_prior_weight": (0.0, 1.0),
-    "decoder_pre_bonus": (1.0, 5.0),
-}
-
-
-def candidates() -> list[dict]:
-    grid = [dict(zip(GRID, values), offline_decoder="semi_markov") for values in itertools.product(*GRID.values())]
-    return [{"offline_decoder": "paper"}, *grid]
-
-
-def score(episodes: dict) -> float:
-    pooled = pooled_and_per_episode(episodes)["pooled"]
-    return (pooled["accuracy"] + pooled["mean_iou"]) / 2
+from lerobot_dexskills.segmentation import load_policy, predict_episode, read_episodes
 
 
 def main() -> None:
@@ -54,15 +36,11 @@ def main() -> None:
         probs = {k: predict_episode(policy, pre, cols, k).probs for k, cols in data.items()}
         truth = {k: cols["skill.index"].astype(np.int64) for k, cols in data.items()}
         keys = [k for k in data if (truth[k] >= 0).any()]
-        labels = []  # per candidate: {key: predicted labels}
-        for cand in cands:
-            policy.config = replace(base, **cand)
-            labels.append({k: offline_labels(policy, probs[k])[0] for k in keys})
-        policy.config = base
+        labels = [decoded(policy, {k: probs[k] for k in keys}, cand) for cand in cands]  # per candidate: {key: labels}
         held_out, chosen = {}, {}
         for r in keys:
             others = [k for k in keys if k != r]
-            best = max(range(len(cands)), key=lambda i: score({k: (truth[k], labels[i][k]) for k in others}))
+            best = max(range(len(cands)), key=lambda i: score(pooled_and_per_episode({k: (truth[k], labels[i][k]) for k in others})["pooled"]))
             chosen[r], held_out[r] = best, (truth[r], labels[best][r])
         loro = pooled_and_per_episode(held_out)
         paper = pooled_and_per_episode({k: (truth[k], labels[0][k]) for k in keys})
@@ -76,7 +54,7 @@ def main() -> None:
             print(f"{name}: pooled acc {m['pooled']['accuracy']:.3f} IoU {m['pooled']['mean_iou']:.3f} edit {m['pooled']['edit']:.1f} "
                   f"F1@50 {m['pooled']['f1@50']:.3f} | IoU(union) {m['pooled']['mean_iou_union']:.3f} edit(all) "
                   f"{m['pooled']['edit_all_frames']:.1f} | worst recording acc {worst['accuracy']:.3f} IoU {worst['mean_iou']:.3f}")
-        best_all = max(range(len(cands)), key=lambda i: score({k: (truth[k], labels[i][k]) for k in keys}))
+        best_all = max(range(len(cands)), key=lambda i: score(pooled_and_per_episode({k: (truth[k], labels[i][k]) for k in keys})["pooled"]))
         print(f"chosen on all {len(keys)} recordings: {cands[best_all]}")
 
 

@@ -13,11 +13,12 @@
    bank acting with the robot's 18-d action: DIR/train/checkpoints/last/pretrained_model. Then
    `dexskills tune-termination`: the bank runs every primitive task (seeds from TUNE_SEED) and the
    termination heads are refit on its own executions, where its goals come later than the
-   expert's: DIR/tuned, the checkpoint every later step uses (its report: held-out rollouts
-   before and after, in results.json under "termination_tuning").
-3. The offline decoder (`paper` smoothing or `semi_markov`) is chosen on development
-   demonstrations of the long-horizon tasks (seeds from DEV_SEED, never evaluated on; higher
-   accuracy, then mean IoU: DIR/segmentation_dev/<decoder>). Then one demonstration of each
+   expert's: DIR/tuned_termination (its report: held-out rollouts before and after, in
+   results.json under "termination_tuning").
+3. `dexskills choose-decoder` picks the offline decoder (the paper's smoothing or one of a grid
+   of semi-Markov settings, `decoder_choice`) on development demonstrations of the long-horizon
+   tasks (seeds from DEV_SEED, never evaluated on): DIR/tuned, the checkpoint every later step
+   uses (every candidate's scores: DIR/tuned/decoder_choice.json). Then one demonstration of each
    long-horizon task (seeds from DEMO_SEED, never used for training or choosing; the first of
    DEMO_ATTEMPTS seeds the expert succeeds on) is segmented with it by `dexskills segment`: a
    plan per task (DIR/plans.json; predicted runs shorter than half their skill's shortest
@@ -50,6 +51,7 @@ import numpy as np
 import pandas as pd
 
 from lerobot_dexskills.cli import main as dexskills
+from lerobot_dexskills.decoder_choice import REPORT as DECODER_REPORT
 from lerobot_dexskills.envs.tasks import make_task
 from lerobot_dexskills.evaluation.sim_eval import evaluate_in_sim
 from lerobot_dexskills.recording import attempts, record, resolve_tasks, task_groups
@@ -63,7 +65,6 @@ TUNE_SEED = 50_000  # the bank's own rollouts of the primitives that refit the t
 DEMO_SEED = 100_000  # the one demonstration per long-horizon task: the first success of seeds from here
 DEMO_ATTEMPTS = 3
 DEV_SEED = 150_000  # development demonstrations that choose the offline decoder
-DECODERS = ("paper", "semi_markov")
 EVAL_SEED = 200_000  # evaluation seeds start here by default
 ACTION_NOISE = 0.05  # the primitives' DART noise: at 0.1 the expert's pre_grasp after the flip fell to 2/5
 # The segmenter as for the release, less what simulates the release's recording sessions: the
@@ -127,14 +128,12 @@ def one_per_task(dataset: Path) -> str:
     return ",".join(f"episode_{i}" for i in first_demonstrations(dataset).values())
 
 
-def choose_decoder(ckpt: Path, dev: Path, out: Path) -> tuple[str, dict[str, dict[str, float]]]:
-    """The offline decoder with the higher accuracy (then mean IoU) on the development demonstrations."""
-    scores = {}
-    for decoder in DECODERS:
-        step("evaluate", "--policy", str(ckpt), "--dataset", str(dev), "--episodes", one_per_task(dev),
-             "--output", str(out / decoder), "--decoder", decoder)
-        scores[decoder] = pooled(out / decoder / "metrics.json")
-    return max(DECODERS, key=lambda d: (scores[d]["accuracy"], scores[d]["mean_iou"])), scores
+def decoder_text(candidate: dict) -> str:
+    """A `decoder_choice` candidate in words, for the table."""
+    if candidate["offline_decoder"] == "paper":
+        return "the paper's smoothing"
+    return (f"semi-Markov: duration log-std {candidate['decoder_duration_log_std']}, weight {candidate['decoder_duration_weight']:g}, "
+            f"class prior {candidate['decoder_prior_weight']:g}, pre bonus {candidate['decoder_pre_bonus']:g}")
 
 
 def write_plans(path: Path, plans: dict[str, list[str]]) -> Path:
@@ -186,7 +185,7 @@ def main() -> None:
                                           extra=("--dataset.repo_id=local/dexskills_sim", *SIM_SEGMENTER)))
     timings["train"] = time.perf_counter() - t
     t = time.perf_counter()
-    ckpt = out / "tuned"
+    ckpt = out / "tuned_termination"  # then DIR/tuned, with the offline decoder chosen, where there are long-horizon tasks
     step("tune-termination", "--policy", str(train_dir / "checkpoints" / "last" / "pretrained_model"), "--output", str(ckpt),
          "--episodes", str(n_tune), "--seed", str(TUNE_SEED), "--held-out-seeds", f"{held_out.start}:{held_out.stop}",
          "--batch-size", str(n_tune), "--workers", str(args.workers), "--overwrite")
@@ -201,16 +200,21 @@ def main() -> None:
         t = time.perf_counter()
         dev, demos = out / "sim" / "development", out / "sim" / "demonstrations"
         record(long_horizon, DEMO_ATTEMPTS, DEV_SEED, dev, overwrite=True, held_out=eval_seeds, workers=args.workers)
-        shutil.rmtree(out / "segmentation_dev", ignore_errors=True)
-        decoder, dev_scores = choose_decoder(ckpt, dev, out / "segmentation_dev")
-        results["decoder"] = {"chosen": decoder, "development": dev_scores, "development_seeds": DEV_SEED}
+        step("choose-decoder", "--policy", str(ckpt), "--dataset", str(dev), "--output", str(out / "tuned"), "--overwrite")
+        ckpt = out / "tuned"
+        choice = json.loads((ckpt / DECODER_REPORT).read_text())
+        scored = {decoder_text(row["candidate"]): {k: row[k] for k in ("accuracy", "mean_iou", "edit", "f1@50")}
+                  for row in choice["candidates"] if row["candidate"] in (choice["chosen"], {"offline_decoder": "paper"})}
+        results["decoder"] = {"chosen": decoder_text(choice["chosen"]), "config": choice["chosen"], "development": scored,
+                              "candidates": len(choice["candidates"]), "development_episodes": len(choice["episodes"]),
+                              "development_seeds": DEV_SEED}
         record(long_horizon, DEMO_ATTEMPTS, DEMO_SEED, demos, overwrite=True, held_out=eval_seeds, workers=args.workers)
         first = first_demonstrations(demos)  # task description -> episode index: the one demonstration
         seg = out / "segmentation"
         shutil.rmtree(seg, ignore_errors=True)
         for command in ("segment", "evaluate"):
             step(command, "--policy", str(ckpt), "--dataset", str(demos), "--episodes", one_per_task(demos),
-                 "--output", str(seg), "--decoder", decoder)
+                 "--output", str(seg))
         results["segmentation"] = pooled(seg / "metrics.json")
         segmented = segmented_plans(seg / "predictions.parquet", demos, plan_min_frames(load_policy(ckpt)[0]))
         oracle = {make_task(t_).description: list(make_task(t_).skills) for t_ in long_horizon}
@@ -264,10 +268,11 @@ def write_report(out: Path, results: dict) -> None:
         lines += [f"| {m} | " + " | ".join(f"{r['per_task'][t]:.2f}" for t in tasks) + f" | {r['mean']:.2f} |"
                   for m, r in results["methods"].items()]
         seg, dec = results["segmentation"], results["decoder"]
-        lines += ["", f"Segmentation of the one-shot demonstrations ({dec['chosen']} decoder): accuracy {seg['accuracy']:.3f}, "
+        lines += ["", f"Segmentation of the one-shot demonstrations ({dec['chosen']}): accuracy {seg['accuracy']:.3f}, "
                   f"mean IoU {seg['mean_iou']:.3f}, edit {seg['edit']:.1f}, F1@50 {seg['f1@50']:.3f}",
-                  "Development demonstrations (seeds from {}, which chose it): ".format(dec["development_seeds"])
-                  + "; ".join(f"{d} accuracy {m['accuracy']:.3f} / mean IoU {m['mean_iou']:.3f}" for d, m in dec["development"].items())]
+                  f"Development demonstrations ({dec['development_episodes']}, seeds from {dec['development_seeds']}, which chose "
+                  f"it of {dec['candidates']} decoders): "
+                  + "; ".join(f"{d}: accuracy {m['accuracy']:.3f} / mean IoU {m['mean_iou']:.3f}" for d, m in dec["development"].items())]
     else:
         lines += ["", "No long-horizon task exists in the simulator yet: methods (a)-(c) did not run."]
     (out / "table.md").write_text("\n".join(lines) + "\n")

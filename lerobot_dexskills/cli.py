@@ -177,6 +177,18 @@ def _annotate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _choose_decoder(args: argparse.Namespace) -> int:
+    from lerobot_dexskills.decoder_choice import REPORT, choose_decoder
+
+    result = choose_decoder(args.policy, args.dataset, args.output, episodes=_episode_keys(args.episodes), overwrite=args.overwrite)
+    paper, best = result.table[0], next(row for row in result.table if row["candidate"] == result.chosen)
+    for name, row in (("paper's smoothing", paper), ("chosen", best)):
+        print(f"{name}: accuracy {row['accuracy']:.3f}, mean IoU {row['mean_iou']:.3f}, edit {row['edit']:.1f}, "
+              f"F1@50 {row['f1@50']:.3f}  {row['candidate']}")
+    print(f"-> {result.output} (every candidate: {REPORT})")
+    return 0
+
+
 def _tune_termination(args: argparse.Namespace) -> int:
     from lerobot_dexskills.recording import parse_seed_range, resolve_tasks
     from lerobot_dexskills.termination_tuning import tune_termination
@@ -301,6 +313,18 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--output", required=True, help="the annotated copy's folder (must not exist, or --overwrite)")
     p.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it is a previous output")
     p.set_defaults(func=_annotate)
+
+    p = sub.add_parser("choose-decoder", help="choose a policy's offline decoder on labelled development recordings",
+                       description="Decode the dataset's labelled episodes with every offline decoder candidate (the paper's "
+                       "smoothing, a grid of semi-Markov settings) and write at OUTPUT a copy of the checkpoint whose "
+                       "offline decoder is the one with the highest mean of accuracy and mean IoU (every candidate's scores: "
+                       "OUTPUT/decoder_choice.json). Choose on recordings you will not report results on.")
+    p.add_argument("--policy", required=True, help="a saved dexskills policy")
+    p.add_argument("--dataset", required=True, help="a LeRobot dataset with ground-truth skill.index (development recordings)")
+    p.add_argument("--episodes", help="comma-separated episode keys; default: all")
+    p.add_argument("--output", required=True, help="the new checkpoint's folder (must not exist, or --overwrite)")
+    p.add_argument("--overwrite", action="store_true", help="replace OUTPUT if it is a previous output")
+    p.set_defaults(func=_choose_decoder)
 
     p = sub.add_parser("tune-termination", help="refit a policy's termination heads on its own skill executions in the simulator",
                        description="Run the policy's skill bank on primitive dexskills_sim tasks (attempt k on reset(seed=S+k)), "

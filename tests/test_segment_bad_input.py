@@ -198,3 +198,41 @@ def test_semi_markov_decoder_from_the_command_line(setup, tmp_path):
         runs = np.flatnonzero(np.diff(p.skill_pred)) + 1
         assert len(runs) < len(p.skill_pred) / 5  # whole segments, not frame-wise flicker
         assert ((0 <= p.confidence) & (p.confidence <= 1)).all()
+
+
+def test_choose_decoder_writes_the_best_candidate_into_a_copy(setup, tmp_path, capsys):
+    from lerobot_dexskills.decoder_choice import REPORT, candidates
+    from lerobot_dexskills.segmentation import load_policy
+
+    ckpt, lh = setup
+    out = tmp_path / "chosen"
+    before = (ckpt / "config.json").read_text()
+    assert main(["choose-decoder", "--policy", str(ckpt), "--dataset", str(lh), "--output", str(out)]) == 0
+    assert (ckpt / "config.json").read_text() == before  # the input checkpoint is untouched
+    report = json.loads((out / REPORT).read_text())
+    table = report["candidates"]
+    assert [row["candidate"] for row in table] == candidates()
+    best = max(table, key=lambda row: row["score"])
+    assert report["chosen"] == best["candidate"]
+    assert all(row["score"] == pytest.approx((row["accuracy"] + row["mean_iou"]) / 2) for row in table)
+    config = load_policy(out)[0].config
+    assert {k: getattr(config, k) for k in report["chosen"]} == report["chosen"]
+    # `evaluate` on the copy decodes with the chosen candidate: its scores are the table's
+    assert main(["evaluate", "--policy", str(out), "--dataset", str(lh), "--output", str(tmp_path / "eval")]) == 0
+    pooled = json.loads((tmp_path / "eval" / "metrics.json").read_text())["pooled"]
+    assert pooled["accuracy"] == pytest.approx(best["accuracy"]) and pooled["mean_iou"] == pytest.approx(best["mean_iou"])
+    capsys.readouterr()
+    assert main(["choose-decoder", "--policy", str(ckpt), "--dataset", str(lh), "--output", str(out)]) == 2
+    assert "exists" in capsys.readouterr().err
+    assert main(["choose-decoder", "--policy", str(ckpt), "--dataset", str(lh), "--output", str(ckpt / "inside")]) == 2
+    assert "overlaps the input" in capsys.readouterr().err and not (ckpt / "inside").exists()
+
+
+def test_choose_decoder_needs_ground_truth(setup):
+    from lerobot_dexskills.decoder_choice import choose
+    from lerobot_dexskills.segmentation import load_policy
+
+    policy = load_policy(setup[0])[0]
+    probs = {"a": np.full((5, 20), 0.05)}
+    with pytest.raises(ValueError, match="no labelled frames"):
+        choose(policy, probs, {"a": np.full(5, -1)})
