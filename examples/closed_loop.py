@@ -130,10 +130,11 @@ def one_per_task(dataset: Path) -> str:
 
 def decoder_text(candidate: dict) -> str:
     """A `decoder_choice` candidate in words, for the table."""
+    lag = f", lag {candidate['decoder_lag_frames']} frame(s)"
     if candidate["offline_decoder"] == "paper":
-        return "the paper's smoothing"
+        return "the paper's smoothing" + lag
     return (f"semi-Markov: duration log-std {candidate['decoder_duration_log_std']}, weight {candidate['decoder_duration_weight']:g}, "
-            f"class prior {candidate['decoder_prior_weight']:g}, pre bonus {candidate['decoder_pre_bonus']:g}")
+            f"class prior {candidate['decoder_prior_weight']:g}, pre bonus {candidate['decoder_pre_bonus']:g}" + lag)
 
 
 def write_plans(path: Path, plans: dict[str, list[str]]) -> Path:
@@ -204,7 +205,7 @@ def main() -> None:
         ckpt = out / "tuned"
         choice = json.loads((ckpt / DECODER_REPORT).read_text())
         scored = {decoder_text(row["candidate"]): {k: row[k] for k in ("accuracy", "mean_iou", "edit", "f1@50")}
-                  for row in choice["candidates"] if row["candidate"] in (choice["chosen"], {"offline_decoder": "paper"})}
+                  for row in choice["candidates"] if row["candidate"] in (choice["chosen"], choice["candidates"][0]["candidate"])}
         results["decoder"] = {"chosen": decoder_text(choice["chosen"]), "config": choice["chosen"], "development": scored,
                               "candidates": len(choice["candidates"]), "development_episodes": len(choice["episodes"]),
                               "development_seeds": DEV_SEED}

@@ -7,7 +7,8 @@ paper's look-ahead smoothing won every leave-one-recording-out choice
 last about as long every time, a semi-Markov decoder with a tight duration prior is far ahead
 (README, "One-shot imitation"). So the choice is made on data: development recordings with
 ground truth, never the ones a result is reported on. Every candidate of `candidates()` (the
-paper's smoothing, then the `GRID` of semi-Markov settings) decodes the same segmenter
+paper's smoothing and the `GRID` of semi-Markov settings, each at every lag of `LAGS`: how many
+frames the segmenter's posterior trails the labels) decodes the same segmenter
 probabilities through the policy's own `offline_labels`. The highest `score` wins; on a tie the
 first in `candidates()` order wins. The winner is written into a copy of the checkpoint, and
 `segment`, `evaluate` and `annotate` use it from then on.
@@ -33,12 +34,13 @@ GRID = {  # the semi-Markov decoder's settings (`DexSkillsConfig.decoder_*`) tri
     "decoder_prior_weight": (0.0, 1.0),
     "decoder_pre_bonus": (1.0, 5.0),
 }
+LAGS = (0, 1, 2)  # `decoder_lag_frames` tried with every decoder
 
 
 def candidates() -> list[dict]:
-    """Config overrides, the paper's smoothing first, then every `GRID` point."""
+    """Config overrides: per lag (0 first), the paper's smoothing, then every `GRID` point."""
     grid = [dict(zip(GRID, values), offline_decoder="semi_markov") for values in itertools.product(*GRID.values())]
-    return [{"offline_decoder": "paper"}, *grid]
+    return [{**decoder, "decoder_lag_frames": lag} for lag in LAGS for decoder in [{"offline_decoder": "paper"}, *grid]]
 
 
 def score(pooled: dict[str, float]) -> float:

@@ -156,8 +156,9 @@ def offline_labels(policy: DexSkillsPolicy, probs: np.ndarray) -> tuple[np.ndarr
     """A whole recording's skill per frame and its confidence, by the policy's `offline_decoder`:
     the paper's look-ahead smoothing, or the semi-Markov decoder with duration priors from the
     demonstrations the policy was trained on (confidence: the mean probability of the decoded
-    skill over its segment)."""
+    skill over its segment). Frame t reads the posterior at t + `decoder_lag_frames`."""
     cfg = policy.config
+    probs = probs[np.minimum(np.arange(len(probs)) + cfg.decoder_lag_frames, len(probs) - 1)]
     if cfg.offline_decoder == "paper":
         return smooth_offline(probs, cfg.smoothing_window)
     frames = policy.skill_duration_s.cpu().numpy().astype(np.float64) * cfg.fps

@@ -43,9 +43,35 @@ def test_config_derives_window_indices_and_validates():
     for bad, match in [({"variant": "magic"}, "variant must be one of"), ({"mode": "dream"}, "mode must be"),
                        ({"plan": "reach,fly"}, "unknown skill name"), ({"window_offsets_s": (-0.125, 0.0)}, "whole number of frames"),
                        ({"variant": "pretrained_ae", "pretrain_steps": 3000}, "its label decoder never trains"),
-                       ({"segmenter_update_every": 0}, "segmenter_update_every must be >= 1")]:
+                       ({"segmenter_update_every": 0}, "segmenter_update_every must be >= 1"),
+                       ({"decoder_lag_frames": -1}, "decoder_lag_frames must be"), ({"decoder_lag_frames": 1.5}, "decoder_lag_frames must be")]:
         with pytest.raises(ValueError, match=match):
             DexSkillsConfig(**bad)
+
+
+@pytest.mark.parametrize("decoder", ["paper", "semi_markov"])
+def test_offline_decoding_reads_the_posterior_lag_frames_later(decoder):
+    """With `decoder_lag_frames` k, frame t's skill comes from the posterior at t + k: a change
+    the posterior shows at frame 30 is decoded at frame 30 - k, and the last k frames repeat the
+    final posterior."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    from lerobot_dexskills.segmentation import offline_labels
+
+    policy = DexSkillsPolicy(tiny_config(offline_decoder=decoder, smoothing_window_s=0.1))
+    probs = np.full((60, 20), 0.01)
+    probs[:30, 3], probs[30:, 7] = 0.81, 0.81
+    at_zero = offline_labels(policy, probs)[0]
+    assert np.flatnonzero(np.diff(at_zero)).tolist() == [29]
+    policy.config = replace(policy.config, decoder_lag_frames=3)
+    lagged, confidence = offline_labels(policy, probs)
+    assert np.flatnonzero(np.diff(lagged)).tolist() == [26] and lagged[0] == 3 and lagged[-1] == 7
+    shifted = probs[np.minimum(np.arange(60) + 3, 59)]
+    policy.config = replace(policy.config, decoder_lag_frames=0)
+    assert (offline_labels(policy, shifted)[0] == lagged).all()
+    assert np.allclose(offline_labels(policy, shifted)[1], confidence)
 
 
 def test_fps_is_checked_against_the_dataset():

@@ -139,6 +139,12 @@ class DexSkillsConfig(PreTrainedConfig):
         decoder_prior_weight: 1 divides the training class prior out of the frame posteriors
             (scaled likelihoods, as hybrid HMMs use); 0 keeps the posteriors.
         decoder_pre_bonus: how much more likely a "pre" skill is followed by its skill than by another.
+        decoder_lag_frames: frame t's skill is decoded from the segmenter's posterior at t + lag (the
+            last frames repeat the final posterior). The segmenter's windows end at their frame, so
+            its evidence of a skill change comes after the change: a label names the skill whose
+            action is sent at t, and the observation shows that action only at t + 1 (its velocity
+            features, six samples back, later still). Offline the later frames are there. 0 is the
+            online reading. `dexskills choose-decoder` picks it with the other settings.
 
     Smoothing and acting:
         smoothing_window_s: the paper's 1.5 s window of summed softmax probabilities.
@@ -215,6 +221,7 @@ class DexSkillsConfig(PreTrainedConfig):
     decoder_duration_weight: float = 1.0
     decoder_prior_weight: float = 0.0
     decoder_pre_bonus: float = 5.0
+    decoder_lag_frames: int = 0
     smoothing_window_s: float = 1.5
     mode: str = "plan"
     plan: str | None = None
@@ -292,6 +299,8 @@ class DexSkillsConfig(PreTrainedConfig):
         for name in ("decoder_duration_log_std", "decoder_pre_bonus"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if isinstance(self.decoder_lag_frames, bool) or not isinstance(self.decoder_lag_frames, int) or self.decoder_lag_frames < 0:
+            raise ValueError(f"decoder_lag_frames must be a whole number of frames >= 0, got {self.decoder_lag_frames!r}")
         for name in ("decoder_duration_weight", "decoder_prior_weight"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
