@@ -31,8 +31,8 @@ def main() -> None:
     for path in args.policy:
         policy, pre = load_policy(path)
         base = policy.config
-        shapes = {k: tuple(ft.shape) for k, ft in base.input_features.items()}
-        data = read_episodes(args.dataset, list(base.input_features), None, shapes)
+        shapes = {k: tuple(base.input_features[k].shape) for k in base.segmenter_keys}
+        data = read_episodes(args.dataset, list(shapes), None, shapes)
         probs = {k: predict_episode(policy, pre, cols, k).probs for k, cols in data.items()}
         truth = {k: cols["skill.index"].astype(np.int64) for k, cols in data.items()}
         keys = [k for k in data if (truth[k] >= 0).any()]

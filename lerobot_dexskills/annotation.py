@@ -1,7 +1,8 @@
 """`dexskills annotate`: a copy of any LeRobot dataset with the policy's skill segmentation.
 
-Works on every dataset holding the policy's input features (the converted release, simulated
-recordings, a robot's own recordings). The copy is made by LeRobot's own `add_features`
+Works on every dataset holding the segmenter's inputs, the release layout's `observation.state`
+and `observation.haptic_features` (the converted release, simulated recordings, a robot's own
+recordings, which have no object pose even where the policy's skill bank reads one). The copy is made by LeRobot's own `add_features`
 (data, episodes metadata, tasks and stats carried over) and gains:
 
 - per frame `skill.predicted_index` (int64, 0-based paper index) and `skill.confidence`

@@ -26,6 +26,7 @@ import numpy as np
 
 from lerobot_dexskills.atomic_output import atomic_output
 from lerobot_dexskills.evaluation.metrics import pooled_and_per_episode
+from lerobot_dexskills.segmentation import load_policy, offline_labels, segment_dataset
 
 REPORT = "decoder_choice.json"  # in the written checkpoint: every candidate's development scores
 GRID = {  # the semi-Markov decoder's settings (`DexSkillsConfig.decoder_*`) tried on a product grid
@@ -51,8 +52,6 @@ def score(pooled: dict[str, float]) -> float:
 
 def decoded(policy, probs: dict[str, np.ndarray], candidate: dict) -> dict[str, np.ndarray]:
     """Each recording's labels under `candidate` (config overrides), the policy left as it was."""
-    from lerobot_dexskills.segmentation import offline_labels
-
     base = policy.config
     policy.config = replace(base, **candidate)
     try:
@@ -90,8 +89,6 @@ def choose_decoder(policy_path: str | Path, dataset_root: str | Path, output: st
     """Write at `output` a copy of the checkpoint at `policy_path` whose offline decoder is the
     one `choose` picks on the labelled episodes of the LeRobot dataset at `dataset_root` (all, or
     those keyed in `episodes`), with every candidate's scores in `output/REPORT`. Atomic."""
-    from lerobot_dexskills.segmentation import load_policy, segment_dataset
-
     policy_path = Path(policy_path)
     with atomic_output(output, [policy_path, Path(dataset_root)], overwrite=overwrite) as root:
         preds = segment_dataset(policy_path, dataset_root, episodes)
@@ -99,7 +96,7 @@ def choose_decoder(policy_path: str | Path, dataset_root: str | Path, output: st
         result = choose(policy, {p.key: p.probs for p in preds}, {p.key: p.skill_true for p in preds})
         shutil.copytree(policy_path, root)
         replace(policy.config, **result.chosen)._save_pretrained(root)
-        report = {"policy": str(policy_path), "dataset": str(dataset_root), "episodes": [p.key for p in preds],
+        report = {"policy": str(policy_path), "dataset": str(dataset_root), "episodes": [p.key for p in preds if (p.skill_true >= 0).any()],
                   "chosen": result.chosen, "candidates": result.table}
         (root / REPORT).write_text(json.dumps(report, indent=2))
     return replace(result, output=Path(output))

@@ -128,7 +128,7 @@ def predict_episode(policy: DexSkillsPolicy, preprocessor: PolicyProcessorPipeli
     n = len(cols["frame_index"])
     for start in range(0, n, batch_size):
         batch = {}
-        for k in policy.config.input_features:
+        for k in policy.config.segmenter_keys:
             w, pad = windowed(cols[k], offsets)
             batch[k], batch[f"{k}_is_pad"] = w[start : start + batch_size], pad[start : start + batch_size]
         p, f = policy.skill_probabilities(preprocessor(batch))
@@ -189,8 +189,9 @@ def segment_dataset(policy_path: str | Path, dataset_root: str | Path, episodes:
                          f"{policy.config.fps} fps; resample the dataset or train at its rate")
     features = json.loads((Path(dataset_root) / "meta" / "info.json").read_text()).get("features", {})
     check_feature_layout(policy.config.feature_layout_version, features, f"the dataset {dataset_root}")
-    shapes = {k: tuple(ft.shape) for k, ft in policy.config.input_features.items()}
-    data = read_episodes(dataset_root, list(policy.config.input_features), episodes, shapes)
+    keys = policy.config.segmenter_keys  # only what the segmenter reads: a robot's recording has no object pose
+    shapes = {k: tuple(policy.config.input_features[k].shape) for k in keys}
+    data = read_episodes(dataset_root, list(keys), episodes, shapes)
     preds = [predict_episode(policy, preprocessor, cols, key) for key, cols in data.items()]
     for p in preds:
         if not np.isfinite(p.probs).all():

@@ -1,6 +1,7 @@
 """`dexskills record --teleop.*` (`record_teleop`) on the faked rig: a protective stop in the
 second episode ends the recording with one clear error, a stopped arm, the hand's torque off,
-and the first episode published intact."""
+and the first episode published intact, in the release layout that a policy trained in the
+simulator segments."""
 
 import time
 
@@ -10,10 +11,12 @@ from lerobot.datasets import LeRobotDataset
 
 from lerobot_dexskills.recording import RecordingInterrupted
 from lerobot_dexskills.robots.ur5_allegro.hardware.errors import HardwareFault
+from lerobot_dexskills.segmentation import segment_dataset
 from lerobot_dexskills.teleop_recording import record_teleop
 from lerobot_dexskills.teleoperators.dexskills_replay import DexSkillsReplayConfig
 from lerobot_dexskills.teleoperators.dexskills_replay.dexskills_replay import DexSkillsReplay
 from tests.hardware.test_robot_on_fakes import assert_safe
+from tests.test_rollout import train_tiny
 from tests.test_teleop_recording import source_dataset
 
 
@@ -40,3 +43,10 @@ def test_a_protective_stop_keeps_the_completed_episodes(tmp_path, rig_robot):
     z = np.asarray(ds.hf_dataset.with_format("numpy")["observation.state"])[:, 26]
     assert z[-1] > z[0] + 0.01  # the faked arm rose during the kept episode
     assert "Interrupted" in (tmp_path / "out" / "README.md").read_text()
+    # A policy trained in the simulator (its bank reads the object pose, which the rig does not
+    # record) segments the rig's recording: the segmenter reads the state and haptic features only.
+    ckpt = train_tiny(tmp_path / "train")
+    assert "observation.environment_state" not in ds.meta.features
+    (pred,) = segment_dataset(ckpt, tmp_path / "out")
+    assert len(pred.skill_pred) == 10 and ((0 <= pred.skill_pred) & (pred.skill_pred < 20)).all()
+    assert np.isfinite(pred.probs).all() and np.allclose(pred.probs.sum(-1), 1, atol=1e-5)
