@@ -304,7 +304,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="offline decoder (default: the checkpoint's offline_decoder): the paper's smoothing or semi-Markov")
         p.set_defaults(func=func)
     p = sub.add_parser("annotate", help="copy a LeRobot dataset with per-frame predicted skills and segments",
-                       description="Write a copy of any LeRobot dataset with the policy's input features, adding per-frame "
+                       description="Write a copy of any LeRobot dataset with the segmenter's inputs (observation.state and "
+                       "observation.haptic_features), adding per-frame "
                        "skill.predicted_index and skill.confidence, the predicted segments as SARM-style subtask columns "
                        "(predicted_subtask_* where the dataset has ground-truth ones) and a timeline per episode; atomically, "
                        "never touching the input.")
@@ -316,7 +317,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("choose-decoder", help="choose a policy's offline decoder on labelled development recordings",
                        description="Decode the dataset's labelled episodes with every offline decoder candidate (the paper's "
-                       "smoothing, a grid of semi-Markov settings) and write at OUTPUT a copy of the checkpoint whose "
+                       "smoothing, a grid of semi-Markov settings, each at a lag of 0-2 frames) and write at OUTPUT a copy of the checkpoint whose "
                        "offline decoder is the one with the highest mean of accuracy and mean IoU (every candidate's scores: "
                        "OUTPUT/decoder_choice.json). Choose on recordings you will not report results on.")
     p.add_argument("--policy", required=True, help="a saved dexskills policy")
