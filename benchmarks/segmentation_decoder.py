@@ -37,10 +37,13 @@ def main() -> None:
         truth = {k: cols["skill.index"].astype(np.int64) for k, cols in data.items()}
         keys = [k for k in data if (truth[k] >= 0).any()]
         labels = [decoded(policy, {k: probs[k] for k in keys}, cand) for cand in cands]  # per candidate: {key: labels}
+
+        def fit(i: int, on: list[str]) -> float:  # candidate i's score on the recordings `on`
+            return score(pooled_and_per_episode({k: (truth[k], labels[i][k]) for k in on})["pooled"])
+
         held_out, chosen = {}, {}
         for r in keys:
-            others = [k for k in keys if k != r]
-            best = max(range(len(cands)), key=lambda i: score(pooled_and_per_episode({k: (truth[k], labels[i][k]) for k in others})["pooled"]))
+            best = max(range(len(cands)), key=lambda i: fit(i, [k for k in keys if k != r]))
             chosen[r], held_out[r] = best, (truth[r], labels[best][r])
         loro = pooled_and_per_episode(held_out)
         paper = pooled_and_per_episode({k: (truth[k], labels[0][k]) for k in keys})
@@ -54,7 +57,7 @@ def main() -> None:
             print(f"{name}: pooled acc {m['pooled']['accuracy']:.3f} IoU {m['pooled']['mean_iou']:.3f} edit {m['pooled']['edit']:.1f} "
                   f"F1@50 {m['pooled']['f1@50']:.3f} | IoU(union) {m['pooled']['mean_iou_union']:.3f} edit(all) "
                   f"{m['pooled']['edit_all_frames']:.1f} | worst recording acc {worst['accuracy']:.3f} IoU {worst['mean_iou']:.3f}")
-        best_all = max(range(len(cands)), key=lambda i: score(pooled_and_per_episode({k: (truth[k], labels[i][k]) for k in keys})["pooled"]))
+        best_all = max(range(len(cands)), key=lambda i: fit(i, keys))
         print(f"chosen on all {len(keys)} recordings: {cands[best_all]}")
 
 

@@ -133,8 +133,9 @@ def decoder_text(candidate: dict) -> str:
     lag = f", lag {candidate['decoder_lag_frames']} frame(s)"
     if candidate["offline_decoder"] == "paper":
         return "the paper's smoothing" + lag
-    return (f"semi-Markov: duration log-std {candidate['decoder_duration_log_std']}, weight {candidate['decoder_duration_weight']:g}, "
-            f"class prior {candidate['decoder_prior_weight']:g}, pre bonus {candidate['decoder_pre_bonus']:g}" + lag)
+    return (f"semi-Markov: duration log-std {candidate['decoder_duration_log_std']}, "
+            f"weight {candidate['decoder_duration_weight']:g}, class prior {candidate['decoder_prior_weight']:g}, "
+            f"pre bonus {candidate['decoder_pre_bonus']:g}" + lag)
 
 
 def write_plans(path: Path, plans: dict[str, list[str]]) -> Path:
