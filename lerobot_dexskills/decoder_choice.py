@@ -26,7 +26,7 @@ import numpy as np
 
 from lerobot_dexskills.atomic_output import atomic_output
 from lerobot_dexskills.evaluation.metrics import pooled_and_per_episode
-from lerobot_dexskills.segmentation import load_policy, offline_labels, segment_dataset
+from lerobot_dexskills.segmentation import load_policy, offline_labels, segment_with
 
 REPORT = "decoder_choice.json"  # in the written checkpoint: every candidate's development scores
 GRID = {  # the semi-Markov decoder's settings (`DexSkillsConfig.decoder_*`) tried on a product grid
@@ -91,8 +91,8 @@ def choose_decoder(policy_path: str | Path, dataset_root: str | Path, output: st
     those keyed in `episodes`), with every candidate's scores in `output/REPORT`. Atomic."""
     policy_path = Path(policy_path)
     with atomic_output(output, [policy_path, Path(dataset_root)], overwrite=overwrite) as root:
-        preds = segment_dataset(policy_path, dataset_root, episodes)
-        policy, _ = load_policy(policy_path)
+        policy, preprocessor = load_policy(policy_path)
+        preds = segment_with(policy, preprocessor, dataset_root, episodes, name=str(policy_path))
         result = choose(policy, {p.key: p.probs for p in preds}, {p.key: p.skill_true for p in preds})
         shutil.copytree(policy_path, root)
         replace(policy.config, **result.chosen)._save_pretrained(root)

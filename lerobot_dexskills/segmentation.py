@@ -183,9 +183,15 @@ def segment_dataset(policy_path: str | Path, dataset_root: str | Path, episodes:
     policy, preprocessor = load_policy(policy_path)
     if decoder is not None:
         policy.config = replace(policy.config, offline_decoder=decoder)
+    return segment_with(policy, preprocessor, dataset_root, episodes, name=str(policy_path))
+
+
+def segment_with(policy: DexSkillsPolicy, preprocessor: PolicyProcessorPipeline, dataset_root: str | Path,
+                 episodes: list[str] | None = None, *, name: str = "the policy") -> list[EpisodePrediction]:
+    """`segment_dataset` with a loaded policy and its preprocessor (`name` says which in errors)."""
     fps = dataset_fps(dataset_root)
     if fps != policy.config.fps:
-        raise ValueError(f"{dataset_root}: recorded at {fps} fps, but the policy {policy_path} was trained at "
+        raise ValueError(f"{dataset_root}: recorded at {fps} fps, but the policy {name} was trained at "
                          f"{policy.config.fps} fps; resample the dataset or train at its rate")
     features = json.loads((Path(dataset_root) / "meta" / "info.json").read_text()).get("features", {})
     check_feature_layout(policy.config.feature_layout_version, features, f"the dataset {dataset_root}")
@@ -195,7 +201,7 @@ def segment_dataset(policy_path: str | Path, dataset_root: str | Path, episodes:
     preds = [predict_episode(policy, preprocessor, cols, key) for key, cols in data.items()]
     for p in preds:
         if not np.isfinite(p.probs).all():
-            raise ValueError(f"{policy_path}: the segmenter's probabilities for episode {p.key} are not finite")
+            raise ValueError(f"{name}: the segmenter's probabilities for episode {p.key} are not finite")
     return preds
 
 
