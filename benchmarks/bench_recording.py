@@ -44,7 +44,7 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             result = record([task], args.episodes, 0, Path(tmp) / "out", progress=False)
         PREP_CACHE.clear()
-        env = DexSkillsSimEnv(task, render_mode=None)
+        env = DexSkillsSimEnv(task, render_mode=None, features_per_step=False)
         start, frames = time.perf_counter(), 0
         with quiet_robot():
             for seed in range(args.episodes):

@@ -19,7 +19,7 @@ import numpy as np
 import pandas as pd
 from lerobot.datasets import LeRobotDataset
 
-from lerobot_dexskills.image_free_saves import image_free_saves
+from lerobot_dexskills.lean_saves import lean_saves
 from lerobot_dexskills.layout import ACTION_NAMES, FEATURE_NAMES, FPS, STATE_NAMES, versioned_features
 from lerobot_dexskills.skills import SKILLS
 
@@ -61,7 +61,7 @@ def write_dataset(root: Path, repo_id: str, episodes: list[EpisodeFrames]) -> Le
     dataset = LeRobotDataset.create(
         repo_id=repo_id, fps=FPS, features=FEATURES, root=root, robot_type=ROBOT_TYPE, use_videos=False, video_backend="pyav"
     )
-    with image_free_saves(dataset):
+    with lean_saves(dataset):
         for ep in episodes:
             state, feats, action = (x.astype(np.float32) for x in (ep.state, ep.features, ep.action))
             for i in range(len(state)):

@@ -311,16 +311,24 @@ class HapticFeatureExtractor:
     It keeps the last LAG + 1 samples and evaluates the batch formulas on the newest one
     only, against the oldest kept (its lagged sample): online and batch results are
     identical by construction, at the cost of one row per step.
+
+    A caller that needs each step's state now and the features only later (a scripted
+    recording: its expert acts on the state) calls `step_deferred` per sample and
+    `deferred_features()` at the end: one batch evaluation of the same formulas, the same
+    numbers, at a fraction of the per-row cost.
     """
 
     def __init__(self, convention: Convention = "release") -> None:
         self.convention: Convention = convention
         self._history: deque[RawSignals] = deque(maxlen=LAG + 1)
+        self._deferred: list[RawSignals] = []  # samples whose features `deferred_features` owes
+        self._context: list[RawSignals] = []  # the history before the first of them
         self.faults = 0  # samples with a non-finite reading, held at the last finite one
 
     def reset(self) -> None:
         """Forget the history: the next sample starts a new recording."""
         self._history.clear()
+        self._deferred, self._context = [], []
 
     def _held(self, frame: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
         """The sample with non-finite readings (a sensor glitch) replaced by the last sample's
@@ -345,19 +353,54 @@ class HapticFeatureExtractor:
     def step(self, frame: Mapping[str, np.ndarray] | RawSignals) -> tuple[np.ndarray, np.ndarray]:
         """Add one sample (RawSignals field names -> per-sample arrays, or a RawSignals of
         length 1) and return its `state [27]` and `features [83]`."""
-        if isinstance(frame, RawSignals):
-            if len(frame) != 1:
-                raise ValueError(f"step takes one sample, got a RawSignals of length {len(frame)}")
-            sample = frame
-        else:
-            missing = set(_SHAPES) - set(frame)
-            if missing:
-                raise ValueError(f"step: frame lacks {sorted(missing)}")
-            sample = RawSignals(**{name: value[None] for name, value in self._held(frame).items()})
-        sample = _canonical(sample)
+        if self._deferred:
+            raise RuntimeError("step: features are deferred since the last reset; call deferred_features() first")
+        sample = self._sample(frame)
         self._history.append(sample)
         state, feat = _features(sample, self._history[0], self.convention)
         return state[0], feat[0]
+
+    def remember(self, frame: Mapping[str, np.ndarray] | RawSignals) -> None:
+        """Add one sample to the history only: `step` without its result, for samples whose
+        features nobody reads but whose motion the next ones' velocities compare against."""
+        if self._deferred:
+            raise RuntimeError("remember: features are deferred since the last reset; call deferred_features() first")
+        self._history.append(self._sample(frame))
+
+    def step_deferred(self, frame: Mapping[str, np.ndarray] | RawSignals) -> np.ndarray:
+        """Add one sample as `step` does and return its `state [27]`; its features come later,
+        from `deferred_features()`."""
+        sample = self._sample(frame)
+        if not self._deferred:
+            self._context = list(self._history)
+        self._history.append(sample)
+        self._deferred.append(sample)
+        return _state(sample, self.convention)[0]
+
+    def deferred_features(self) -> np.ndarray:
+        """The `features [N, 83]` `step` would have returned for the N samples added by
+        `step_deferred` since the last call (or reset), in one batch; then none are owed."""
+        if not self._deferred:
+            return np.zeros((0, FEATURE_DIM))
+        samples = self._context + self._deferred
+        raw = RawSignals(**{name: np.concatenate([getattr(x, name) for x in samples]) for name in _SHAPES})
+        _, feat = _features(raw, _lagged(raw), self.convention)  # every sample is canonical already
+        owed = len(self._deferred)
+        self._deferred, self._context = [], []
+        return feat[-owed:]
+
+    def _sample(self, frame: Mapping[str, np.ndarray] | RawSignals) -> RawSignals:
+        """One sample as the history keeps it: held where non-finite, EE rotation canonical."""
+        if isinstance(frame, RawSignals):
+            if len(frame) != 1:
+                raise ValueError(f"step takes one sample, got a RawSignals of length {len(frame)}")
+            return _canonical(frame)
+        missing = set(_SHAPES) - set(frame)
+        if missing:
+            raise ValueError(f"step: frame lacks {sorted(missing)}")
+        held = {name: value[None] for name, value in self._held(frame).items()}
+        held["ee_rotvec"] = canonical_ee_rotvec(held["ee_rotvec"])  # `_canonical`, validating once
+        return RawSignals(**held)
 
     def state_only(self, frame: Mapping[str, np.ndarray]) -> np.ndarray:
         """The `state [27]` that `step(frame)` would return, without the features and without

@@ -43,7 +43,7 @@ from conversions.card import card_kwargs, write_card
 from lerobot_dexskills.atomic_output import atomic_output
 from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
 from lerobot_dexskills.envs.tasks import TASKS
-from lerobot_dexskills.image_free_saves import image_free_saves
+from lerobot_dexskills.lean_saves import lean_saves
 from lerobot_dexskills.layout import FEATURE_LAYOUT_VERSION, FEATURE_NAMES, FPS, STATE_NAMES, versioned_features
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS, ur5_allegro
 from lerobot_dexskills.skills import skill
@@ -148,6 +148,8 @@ def record_episode(env: DexSkillsSimEnv, task: str, seed: int, action_noise: flo
     the frame's action is the expert's own, as the robot's safety would have sent it."""
     if env.task != task:
         raise ValueError(f"record_episode: the env runs {env.task!r}, not {task!r}")
+    if env.features_per_step:
+        raise ValueError("record_episode: the env computes features per step; make it with features_per_step=False")
     obs, info = env.reset(seed=seed, options={"action_noise": action_noise})
     if not env._task.prepared or info["is_success"]:  # a goal missed at reset, or (perturbed) already met: no start
         return None
@@ -159,13 +161,16 @@ def record_episode(env: DexSkillsSimEnv, task: str, seed: int, action_noise: flo
         label = env.robot.safe_action(dict(zip(ACTION_KEYS, action.tolist(), strict=True))) if action_noise else None
         next_obs, _, terminated, _, info = env.step(env.perturbed(action))
         frames.append({
-            "observation.state": obs["agent_pos"], "observation.haptic_features": obs["haptic_features"],
+            "observation.state": obs["agent_pos"],
             "observation.environment_state": obs["environment_state"], "observation.skills_done": obs["skills_done"],
             "action": info["sent_action"] if label is None else np.array([label[k] for k in ACTION_KEYS], dtype=np.float32),
             "skill.index": np.array([index]), "task": env.task_description,
         })
         obs = next_obs
         if terminated:
+            features = env.episode_haptic_features()  # of every observation: the frames' and the last one
+            for frame, row in zip(frames, features[: len(frames)], strict=True):
+                frame["observation.haptic_features"] = row
             return frames
     return None
 
@@ -180,7 +185,7 @@ def _attempt(job: tuple[str, int, float]) -> list[dict] | None:
     task, seed, action_noise = job
     if _ENV is None or _ENV.task != task:
         close_attempt_env()
-        _ENV = DexSkillsSimEnv(task, render_mode=None)
+        _ENV = DexSkillsSimEnv(task, render_mode=None, features_per_step=False)
     with quiet_robot():
         return record_episode(_ENV, task, seed, action_noise)
 
@@ -251,7 +256,7 @@ def _record(tasks: list[str], seeds: range, output: Path | str, overwrite: bool,
                                         use_videos=False)  # fmt: skip
         bar = tqdm(total=len(tasks) * episodes, desc="recording", unit="attempt", disable=not progress)
         try:
-            with image_free_saves(dataset):
+            with lean_saves(dataset):
                 for task, _, demo in attempts(tasks, seeds, action_noise, workers):
                     counts[task]["attempts"] += 1
                     if demo is not None:

@@ -40,7 +40,7 @@ import lerobot_dexskills.teleoperators  # noqa: F401  (registers the plugin's te
 from conversions.card import write_card
 from lerobot_dexskills.atomic_output import atomic_output
 from lerobot_dexskills.features import HapticFeatureExtractor
-from lerobot_dexskills.image_free_saves import image_free_saves
+from lerobot_dexskills.lean_saves import lean_saves
 from lerobot_dexskills.layout import FEATURE_LAYOUT_VERSION
 from lerobot_dexskills.recording import (FEATURES, REPORT_FILE, ROBOT_TYPE, RecordingInterrupted, RecordingResult,
                                          recording_card_kwargs)
@@ -117,7 +117,7 @@ def record_teleop(robot: Robot, teleop: Teleoperator, output: Path | str, *, epi
         teleop.connect()  # first: the robot is live only once its commands can flow
         try:
             robot.connect()
-            with image_free_saves(dataset):
+            with lean_saves(dataset):
                 for _ in tqdm(range(episodes), desc="teleoperated episodes", unit="episode", disable=not progress):
                     counts[task]["attempts"] += 1
                     for frame in _episode(robot, teleop, steps, fps, task, skill_index, feedback_keys):

@@ -42,7 +42,7 @@ def checkpoint(tmp_path_factory) -> Path:
 def test_success_comes_from_the_env():
     """Doing nothing never succeeds; the scripted expert does, on the same fresh seeds."""
     for task in SKILLS:
-        env = DexSkillsSimEnv(task, render_mode=None)
+        env = DexSkillsSimEnv(task, render_mode=None, features_per_step=False)
         try:
             for seed in (300, 301):
                 env.reset(seed=seed)

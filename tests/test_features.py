@@ -242,3 +242,24 @@ def test_online_sensor_glitch_holds_the_last_reading() -> None:
     first = {**frames[0], "ee_pos": np.full(3, np.nan)}
     with pytest.raises(ValueError, match="ee_pos: the first sample of a recording has NaN"):
         HapticFeatureExtractor().step(first)
+
+
+@pytest.mark.parametrize("convention", ["release", "physical"])
+def test_deferred_features_equal_the_per_step_ones(convention: str) -> None:
+    """`remember` + `step_deferred` + `deferred_features` (a recording's path) give `step`'s
+    numbers bit for bit, also for samples that start mid-history; mixing the two is refused."""
+    raw = synthetic()
+    rows = [{name: getattr(raw, name)[t] for name in RawSignals.__dataclass_fields__} for t in range(len(raw))]
+    online, deferred = HapticFeatureExtractor(convention), HapticFeatureExtractor(convention)
+    expected = [online.step(r)[1] for r in rows]
+    for r in rows[:4]:
+        deferred.remember(r)  # the history a prepared start leaves
+    states = [deferred.step_deferred(r) for r in rows[4:20]]
+    with pytest.raises(RuntimeError, match="deferred"):
+        deferred.step(rows[20])
+    np.testing.assert_array_equal(deferred.deferred_features(), np.stack(expected[4:20]))
+    np.testing.assert_array_equal(np.stack(states), compute_features(raw, convention)[0][4:20])
+    for r in rows[20:]:
+        deferred.step_deferred(r)
+    np.testing.assert_array_equal(deferred.deferred_features(), np.stack(expected[20:]))  # continues the history
+    assert deferred.deferred_features().shape == (0, 83)

@@ -10,7 +10,7 @@ from lerobot.datasets import LeRobotDataset
 
 from lerobot_dexskills import recording
 from lerobot_dexskills.cli import main
-from lerobot_dexskills.layout import FEATURE_LAYOUT_VERSION
+from lerobot_dexskills.layout import FEAT_EE_VEL, FEATURE_LAYOUT_VERSION
 from lerobot_dexskills.robots.ur5_allegro import ACTION_KEYS
 from lerobot_dexskills.skills import skill
 
@@ -135,7 +135,7 @@ def test_action_noise_spreads_the_start_and_labels_the_experts_own_action():
     while the robot executed it with the flange perturbed (the fingertips never are)."""
     from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
 
-    env = DexSkillsSimEnv("grasp", render_mode=None)
+    env = DexSkillsSimEnv("grasp", render_mode=None, features_per_step=False)
     try:
         env.reset(seed=3)
         clean_flange, clean_object = env.flange_pos(), env.object_pose()
@@ -164,3 +164,28 @@ def test_push_builds_the_recording_card_and_fails_cleanly_offline(recorded):
 
     with pytest.raises(HubError, match="HF_HUB_OFFLINE"):
         push_dataset(recorded / "out", "someone/dexskills_sim")
+
+
+def test_recorded_features_are_the_envs_per_step_features():
+    """`record_episode` takes the haptic features of a whole episode at once from an env with
+    `features_per_step=False`: the numbers the env gives per step, bit for bit, the first frames'
+    velocities included (against the last samples of the experts run at reset)."""
+    from lerobot_dexskills.envs.dexskills_sim_env import DexSkillsSimEnv
+
+    deferred, online = (DexSkillsSimEnv("grasp", render_mode=None, features_per_step=flag) for flag in (False, True))
+    try:
+        with recording.quiet_robot():
+            frames = recording.record_episode(deferred, "grasp", 4)
+            obs, _ = online.reset(seed=4)
+            expert, expected = online._task.expert(), []
+            for _ in frames:
+                expected.append(obs["haptic_features"])
+                obs, *_ = online.step(expert.act(obs["agent_pos"], obs["environment_state"]))
+        assert "haptic_features" not in deferred.reset(seed=4)[0]
+        with pytest.raises(ValueError, match="features_per_step=False"):
+            recording.record_episode(online, "grasp", 4)
+    finally:
+        deferred.close()
+        online.close()
+    np.testing.assert_array_equal(np.stack([f["observation.haptic_features"] for f in frames]), np.stack(expected))
+    assert np.abs(expected[0][FEAT_EE_VEL]).max() > 0  # the first frame moves: its history is the reset's experts

@@ -68,7 +68,7 @@ def test_long_horizon_expert_meets_every_goal_in_order(task):
 
 
 def test_recorded_long_horizon_demonstration_labels_each_frame_with_the_skill_executing():
-    env = DexSkillsSimEnv("task_m", render_mode=None)
+    env = DexSkillsSimEnv("task_m", render_mode=None, features_per_step=False)
     frames = record_episode(env, "task_m", seed=2)
     env.close()
     assert frames is not None

@@ -68,9 +68,13 @@ class DexSkillsSimEnv(gym.Env):
         camera: str = "front",
         robot_config: UR5AllegroConfig | None = None,
         robot: UR5Allegro | None = None,
+        features_per_step: bool = True,
     ):
         """`robot`: a connected sim `ur5_allegro` to act through instead of a new one (the
-        `dexskills_expert` teleoperator's, built by `lerobot-record`); `close()` leaves it connected."""
+        `dexskills_expert` teleoperator's, built by `lerobot-record`); `close()` leaves it connected.
+        `features_per_step=False` (a scripted recording, whose experts act on the state and the
+        object pose): observations carry no `haptic_features`; `episode_haptic_features()` gives
+        those of the episode's observations at once, the same numbers, computed in one batch."""
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"dexskills_sim render_mode must be 'rgb_array' or None, got {render_mode!r}")
         self.task = task
@@ -90,6 +94,7 @@ class DexSkillsSimEnv(gym.Env):
             raise ValueError("dexskills_sim: the robot passed in must be connected")
         self.sim = self.robot.backend
         self._features = HapticFeatureExtractor()
+        self.features_per_step = features_per_step
         self._prep_samples: deque[dict[str, np.ndarray]] = deque(maxlen=LAG)  # see run_expert
         self._renderer: mujoco.Renderer | None = None
         m = self.sim.model
@@ -269,11 +274,14 @@ class DexSkillsSimEnv(gym.Env):
     def observation_of(self, robot_observation: dict[str, float], with_features: bool = True) -> dict[str, np.ndarray]:
         """The robot's latest observation in the release's layout and the object pose (with the
         start pose of the episode, the current one while the task is still setting up). Steps
-        the feature extractor: call once per control step. Without features (no
+        the feature extractor: call once per control step (with `features_per_step=False` the
+        features are left to `episode_haptic_features()`). Without features (no
         `haptic_features`), the extractor is not stepped: for the steps run at reset."""
         frame = raw_frame(robot_observation)
-        if with_features:
+        if with_features and self.features_per_step:
             state, features = self._features.step(frame)
+        elif with_features:
+            state, features = self._features.step_deferred(frame), None
         else:
             state, features = self._features.state_only(frame), None
         self._last_state = state
@@ -283,6 +291,13 @@ class DexSkillsSimEnv(gym.Env):
             obs["haptic_features"] = features.astype(np.float32)
         obs["environment_state"] = np.concatenate([pose, getattr(self, "_start_pose", pose)]).astype(np.float32)
         return obs
+
+    def episode_haptic_features(self) -> np.ndarray:
+        """`haptic_features` [N, 83] (float32) of the observations since `reset()` or the last
+        call, in order, with `features_per_step=False` (`__init__`)."""
+        if self.features_per_step:
+            raise RuntimeError("dexskills_sim: the observations carry their haptic_features (features_per_step=True)")
+        return self._features.deferred_features().astype(np.float32)
 
     def _with_progress(self, obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
         """`obs` with `skills_done`: how many of the task's skills have their goal met, in order."""
@@ -305,7 +320,7 @@ class DexSkillsSimEnv(gym.Env):
         mujoco.mj_forward(self.sim.model, self.sim.data)
         self._features.reset()
         for sample in self._prep_samples:  # the experts' last samples: the velocities they leave (run_expert)
-            self._features.step(sample)
+            self._features.remember(sample)
         self._start_pose = self.object_pose()
         obs = self._observe()
         success = self._task.is_success(self)

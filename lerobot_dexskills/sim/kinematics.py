@@ -89,6 +89,9 @@ class Ur5AllegroKinematics:
         self._ee = self.model.getFrameId(EE_LINK)
         self._palm = self.model.getFrameId(PALM_LINK)
         self._tips = [self.model.getFrameId(name) for name in FINGERTIP_LINKS]
+        # Pinocchio's Jacobian columns of the arm's joints and of each finger's 4, in our order
+        self._arm_columns = self._qi[:N_ARM]
+        self._finger_columns = [self._qi[N_ARM + 4 * i : N_ARM + 4 * i + 4] for i in range(len(FINGERTIP_LINKS))]
 
     def _pin(self, q: np.ndarray) -> np.ndarray:
         """Our joint order -> Pinocchio's."""
@@ -98,10 +101,6 @@ class Ur5AllegroKinematics:
 
     def _forward(self, q: np.ndarray) -> None:
         pin.framesForwardKinematics(self.model, self.data, self._pin(q))
-
-    def _jacobian(self, frame: int) -> np.ndarray:
-        """Frame Jacobian (6, 22) with columns in our joint order (after `_forward`)."""
-        return pin.getFrameJacobian(self.model, self.data, frame, _LWA)[:, self._qi]
 
     def state(self, q: np.ndarray) -> KinematicState:
         """Frames at joint angles `q` (22,)."""
@@ -130,27 +129,27 @@ class Ur5AllegroKinematics:
     ) -> np.ndarray:
         """Joint targets (22,) within the joint limits that best reach the flange pose
         (`ee_pos`, `ee_rot`) and the palm-frame fingertip positions (4, 3), from `q`."""
-        p = self.ik
+        p, frames = self.ik, self.data.oMf
         q = np.clip(np.asarray(q, dtype=float).copy(), self.lower, self.upper)
         weights = np.array([1, 1, 1, p.rot_weight, p.rot_weight, p.rot_weight])
-        target = pin.SE3(ee_rot, ee_pos)
+        ee_pos, ee_rot = np.asarray(ee_pos, dtype=float), np.asarray(ee_rot, dtype=float)
         for _ in range(p.iterations):
             pin.computeJointJacobians(self.model, self.data, self._pin(q))  # placements too
             pin.updateFramePlacements(self.model, self.data)
-            current, palm = self.data.oMf[self._ee], self.data.oMf[self._palm]
-            err = np.concatenate([target.translation - current.translation,
-                                  pin.log3(target.rotation @ current.rotation.T)]) * weights  # fmt: skip
-            tips = np.array([self.data.oMf[frame].translation for frame in self._tips])
-            tip_err = tips_in_palm - (tips - palm.translation) @ palm.rotation
+            current, palm = frames[self._ee], frames[self._palm]
+            palm_rot = palm.rotation
+            err = np.concatenate([ee_pos - current.translation, pin.log3(ee_rot @ current.rotation.T)]) * weights
+            tips = np.array([frames[frame].translation for frame in self._tips])
+            tip_err = tips_in_palm - (tips - palm.translation) @ palm_rot
             if max(np.abs(err).max(), np.abs(tip_err).max()) < p.tol:
                 break
-            q[:N_ARM] += _dls(self._jacobian(self._ee)[:, :N_ARM] * weights[:, None], err, p.damping)
-            tip_jac = np.stack([palm.rotation.T @ self._jacobian(frame)[:3, N_ARM + 4 * i : N_ARM + 4 * i + 4]
-                                for i, frame in enumerate(self._tips)])  # fmt: skip
+            arm_jac = pin.getFrameJacobian(self.model, self.data, self._ee, _LWA)[:, self._arm_columns]
+            q[:N_ARM] += _dls(arm_jac * weights[:, None], err, p.damping)
+            tip_jac = np.stack([palm_rot.T @ pin.getFrameJacobian(self.model, self.data, frame, _LWA)[:3, columns]
+                                for frame, columns in zip(self._tips, self._finger_columns, strict=True)])  # fmt: skip
             q[N_ARM:] += _dls(tip_jac, tip_err, p.damping).ravel()  # each finger on its own
             q = np.clip(q, self.lower, self.upper)
         return q
-
 
     def solve_from_afar(self, hand_q: np.ndarray, ee_pos: np.ndarray, ee_rot: np.ndarray) -> np.ndarray:
         """Joint angles (22,) with the flange at (`ee_pos`, `ee_rot`) and the hand at `hand_q`
