@@ -21,12 +21,13 @@ def hand_limits() -> tuple[np.ndarray, np.ndarray]:
     return k.lower[N_ARM:], k.upper[N_ARM:]
 
 
-def make_rig_robot(tmp_path, hand_limits, **rig_kwargs) -> tuple[UR5Allegro, FakeRig]:
+def make_rig_robot(tmp_path, hand_limits, hardware: HardwareConfig = TEST_HARDWARE, **rig_kwargs
+                   ) -> tuple[UR5Allegro, FakeRig]:
     """A `ur5_allegro` robot whose hardware backend drives the fakes (not yet connected)."""
     config = UR5AllegroConfig(id="rig", calibration_dir=tmp_path, ur5_host="127.0.0.1", allegro_can_channel="fake",
-                              hardware=TEST_HARDWARE)  # fmt: skip
+                              hardware=hardware)  # fmt: skip
     robot = UR5Allegro(config)
-    rig = FakeRig(*hand_limits, TEST_HARDWARE, **rig_kwargs)
+    rig = FakeRig(*hand_limits, hardware, **rig_kwargs)
     robot.backend = rig.backend()
     return robot, rig
 

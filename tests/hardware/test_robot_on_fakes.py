@@ -3,6 +3,7 @@ calibration, the shared safety path, recording in the release layout, and faults
 mid-episode that leave a stopped arm, torque off, one clear error and the episodes
 recorded so far intact."""
 
+import dataclasses
 import json
 import logging
 import time
@@ -103,31 +104,43 @@ def test_recording_with_a_protective_stop_mid_episode(tmp_path, hand_limits):
     ("tactile_stall", "no new frame"),
     ("arm_disconnect", "connection lost|servo stream failed"),
 ])  # fmt: skip
-def test_faults_end_stopped_with_one_clear_error(rig_robot, fault, message):
-    robot, rig = rig_robot
-    robot.connect(calibrate=True)
-    robot.send_action(UP)
-    if fault == "hand_frames_missing":
-        rig.hand.drop_finger = 1
-    elif fault == "hand_out_of_range":
-        rig.hand.override = {3: 5.0}
-    elif fault == "tactile_drop":
-        rig.tactile.drop()
-    elif fault == "tactile_stall":
-        rig.tactile.paused = True
-    else:
-        rig.ur.send("drop")
-        rig.control.connected = False
-    time.sleep(0.4)
-    deadline = time.monotonic() + 3 * TEST_HARDWARE.tactile_timeout_s  # a stall is a fault after the timeout
-    with pytest.raises(HardwareFault, match=message):
-        while time.monotonic() < deadline:
-            robot.get_observation()
-            robot.send_action(UP)
-            time.sleep(0.02)
-    assert_safe(rig)
-    robot.disconnect()
-    assert not robot.is_connected
+def test_faults_end_stopped_with_one_clear_error(tmp_path, hand_limits, fault, message):
+    # Only the faulted device's staleness limit is the tight test one: the others are loose, since
+    # ur_rtde's calls hold the GIL and can stall this process's readers for hundreds of ms (a tactile
+    # frame 807 ms late after the arm dropped; hand data 299 ms old during the tactile stall).
+    loose = 5.0
+    hardware = dataclasses.replace(
+        TEST_HARDWARE, allegro_stale_s=TEST_HARDWARE.allegro_stale_s if fault.startswith("hand") else loose,
+        tactile_timeout_s=TEST_HARDWARE.tactile_timeout_s if fault.startswith("tactile") else loose)
+    robot, rig = make_rig_robot(tmp_path, hand_limits, hardware)
+    try:
+        robot.connect(calibrate=True)
+        robot.send_action(UP)
+        if fault == "hand_frames_missing":
+            rig.hand.drop_finger = 1
+        elif fault == "hand_out_of_range":
+            rig.hand.override = {3: 5.0}
+        elif fault == "tactile_drop":
+            rig.tactile.drop()
+        elif fault == "tactile_stall":
+            rig.tactile.paused = True
+        else:
+            rig.ur.send("drop")
+            rig.control.connected = False
+        time.sleep(0.4)
+        deadline = time.monotonic() + 3 * TEST_HARDWARE.tactile_timeout_s  # a stall is a fault after the timeout
+        with pytest.raises(HardwareFault, match=message):
+            while time.monotonic() < deadline:
+                robot.get_observation()
+                robot.send_action(UP)
+                time.sleep(0.02)
+        assert_safe(rig)
+        robot.disconnect()
+        assert not robot.is_connected
+    finally:
+        if robot.is_connected:
+            robot.disconnect()
+        rig.close()
 
 
 class _Device:
