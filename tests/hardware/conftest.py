@@ -10,9 +10,11 @@ from lerobot_dexskills.robots.ur5_allegro.hardware.config import HardwareConfig
 from lerobot_dexskills.robots.ur5_allegro.hardware.fakes.rig import FakeRig
 from lerobot_dexskills.sim.kinematics import N_ARM, Ur5AllegroKinematics
 
-# Generous staleness limits for a shared 2-core test machine (a tactile frame 428 ms late was seen
-# with two training runs beside the suite); the fault tests stop the data outright.
-TEST_HARDWARE = HardwareConfig(allegro_stale_s=0.1, tactile_timeout_s=0.6)
+# Generous staleness limits for a shared 2-core test machine: a tactile frame 428 ms late was seen
+# with two training runs beside the suite, hand data 299 and 311 ms old with nothing beside it
+# (ur_rtde's calls hold the GIL and stall the fakes' and the drivers' threads); the fault tests stop
+# the data outright.
+TEST_HARDWARE = HardwareConfig(allegro_stale_s=0.5, tactile_timeout_s=0.6)
 
 
 @pytest.fixture(scope="session")
