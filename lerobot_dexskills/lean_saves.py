@@ -4,15 +4,16 @@
 `LeRobotDataset.save_episode` spent (profiled, `benchmarks/bench_recording.py`):
 - ~0.3 s in `embed_images`, a row-by-row `datasets.Dataset.map(embed_table_storage)` that
   embeds image bytes: an identity without image features;
-- ~25 ms in the episode statistics' quantiles: for each of 5 quantiles and each of the ~150
-  feature dimensions, `RunningQuantileStats._compute_single_quantile` takes the cumulative sum
-  of the same 5,000-bin histogram again;
+- ~25 ms in the episode statistics, mostly the quantiles: for each of 5 quantiles and each of
+  the ~150 feature dimensions, `RunningQuantileStats._compute_single_quantile` takes the
+  cumulative sum of the same 5,000-bin histogram again (9 ms with the two steps below);
 - ~5 ms hashing the episode table with dill for the fingerprint of a `datasets.Dataset` that
   lives for one call (it is converted to an arrow table and written; nothing caches it).
 
 Inside `lean_saves(dataset)` the three are skipped or done once: the embedding only for a
-dataset without image or video features, the cumulative sums once per histogram (the same
-arithmetic on the same numbers: every statistic is bit for bit LeRobot's, tested), and the
+dataset without image or video features; the histograms filled by one `searchsorted` per
+dimension and the quantiles read from the filled bins, one cumulative sum each (the same
+arithmetic on the same numbers: every statistic is bit for bit LeRobot's, tested); and the
 transient tables get a random fingerprint (`datasets`' own choice for what it cannot hash).
 Every writer of this package's datasets (`dexskills record`, the release conversion, the
 teleoperated recording) saves inside it; outside it LeRobot's behaviour is untouched.
