@@ -395,15 +395,19 @@ class HapticFeatureExtractor:
             if len(frame) != 1:
                 raise ValueError(f"step takes one sample, got a RawSignals of length {len(frame)}")
             return _canonical(frame)
+        held = self._held_row(frame)
+        held["ee_rotvec"] = canonical_ee_rotvec(held["ee_rotvec"])  # `_canonical`, validating once
+        return RawSignals(**held)
+
+    def _held_row(self, frame: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+        """`_held(frame)` as one-row arrays [1, ...], the RawSignals fields of one sample."""
         missing = set(_SHAPES) - set(frame)
         if missing:
             raise ValueError(f"step: frame lacks {sorted(missing)}")
-        held = {name: value[None] for name, value in self._held(frame).items()}
-        held["ee_rotvec"] = canonical_ee_rotvec(held["ee_rotvec"])  # `_canonical`, validating once
-        return RawSignals(**held)
+        return {name: value[None] for name, value in self._held(frame).items()}
 
     def state_only(self, frame: Mapping[str, np.ndarray]) -> np.ndarray:
         """The `state [27]` that `step(frame)` would return, without the features and without
         keeping the sample: for frames whose features nobody reads (the experts that prepare
         an episode's start act on the state), at a fraction of `step`'s cost."""
-        return _state(RawSignals(**{name: value[None] for name, value in self._held(frame).items()}), self.convention)[0]
+        return _state(RawSignals(**self._held_row(frame)), self.convention)[0]

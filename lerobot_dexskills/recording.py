@@ -145,7 +145,8 @@ def record_episode(env: DexSkillsSimEnv, task: str, seed: int, action_noise: flo
     frames if it succeeds from a start whose preceding skills met their goals, else None. A long-horizon expert hands from one skill's expert to
     the next when that skill's goal is met; each frame's `skill.index` is the skill executing.
     `action_noise` (module docstring): the robot executes the expert's action perturbed, and
-    the frame's action is the expert's own, as the robot's safety would have sent it."""
+    the frame's action is the expert's own, as the robot's safety would have sent it. `env` is
+    built with `features_per_step=False`: the episode's haptic features come in one batch."""
     if env.task != task:
         raise ValueError(f"record_episode: the env runs {env.task!r}, not {task!r}")
     if env.features_per_step:
