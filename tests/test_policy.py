@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 from lerobot.configs.types import FeatureType, PolicyFeature
@@ -298,7 +299,7 @@ def test_plan_from_the_task_string_and_recognise_mode():
     for _ in range(5):
         rec.select_action(frame(2))
     assert len(rec.current_skill) == 2 and all(0 <= c.confidence <= 1 for c in rec.current_skill)
-    assert rec._history.shape[1] == 5  # t-4 ... t kept per row
+    assert rec._acting.history.shape[1] == 5  # t-4 ... t kept per row
 
 
 def test_recognise_mode_acts_with_the_skill_it_recognises():
@@ -331,12 +332,11 @@ def test_bank_phase_counts_frames_in_the_current_skill():
     skill's first frame (as a primitive episode's first frame in training), reset by a transition."""
     policy = DexSkillsPolicy(tiny_config(plan="reach,grasp", transition="operator")).eval()
     seen = []
-    forward = policy.skill_bank.forward
-    policy.skill_bank.forward = lambda obs, skills: seen.append(obs[:, -1].clone()) or forward(obs, skills)
-    for _ in range(3):
+    for t in range(4):
+        if t == 3:
+            policy.next_skill([1])
         policy.select_action(frame(2))
-    policy.next_skill([1])
-    policy.select_action(frame(2))
+        seen.append(policy.bank_inputs[:, -1].clone())  # what the bank saw
     reach, grasp = (float(policy.skill_duration_s[skill(n).index]) * policy.config.fps for n in ("reach", "grasp"))
     torch.testing.assert_close(torch.stack(seen), torch.tensor([[0, 0], [1 / reach] * 2, [2 / reach] * 2, [3 / reach, 0]]))
 
@@ -352,8 +352,8 @@ def test_predict_action_chunk_is_one_acting_step():
             a.next_skill([0])
             b.next_skill([0])
         torch.testing.assert_close(a.predict_action_chunk(obs)[:, 0], b.select_action(obs))
-        assert a._plan_pos.tolist() == b._plan_pos.tolist() and a._steps_in_skill.tolist() == b._steps_in_skill.tolist()
-        torch.testing.assert_close(a._history, b._history)
+        assert a._acting.plan_pos.tolist() == b._acting.plan_pos.tolist() and a._acting.steps_in_skill.tolist() == b._acting.steps_in_skill.tolist()
+        torch.testing.assert_close(a._acting.history, b._acting.history)
 
 
 def test_bad_observations_are_refused_or_held_safely():
@@ -450,8 +450,8 @@ def test_session_shift_augmentation_is_shared_by_every_frame_of_input_and_target
 
 
 def _state_of(policy) -> tuple:
-    h = policy._history
-    return (None if h is None else (h.dtype, tuple(h.shape), h.clone())), list(map(list, policy._plan)), policy._plan_pos.copy()
+    h = policy._acting.history
+    return (None if h is None else (h.dtype, tuple(h.shape), h.copy())), list(map(list, policy._acting.plan)), policy._acting.plan_pos.copy()
 
 
 @pytest.mark.parametrize("bad, expect", [
@@ -472,7 +472,7 @@ def test_a_refused_call_leaves_the_policy_as_it_was(bad, expect):
         policy.select_action(bad(good))
     after = _state_of(policy)
     (h0, plans0, pos0), (h1, plans1, pos1) = before, after
-    assert h0[:2] == h1[:2] and torch.equal(h0[2], h1[2]) and plans0 == plans1 and (pos0 == pos1).all()
+    assert h0[:2] == h1[:2] and np.array_equal(h0[2], h1[2]) and plans0 == plans1 and (pos0 == pos1).all()
     assert policy.select_action(good).shape == (2, 9)
 
 
@@ -481,13 +481,14 @@ def test_conversions_clipping_and_non_finite_outputs():
     f = frame(1)
     as_numpy = {k: v.double().numpy() for k, v in f.items()}  # float64 numpy: what a user means is float32
     a = policy.select_action(as_numpy)
-    assert a.dtype == torch.float32 and policy._history.dtype == torch.float32 and policy.faults == 0
+    assert a.dtype == torch.float32 and policy._acting.history.dtype == np.float32 and policy.faults == 0
     huge = {k: v.clone() for k, v in f.items()}
     huge["observation.state"][0, 0] = 3e38  # normalised input far outside training: clipped, a fault
     out = policy.select_action(huge)
     assert torch.isfinite(out).all() and policy.faults == 1 and policy.current_skill[0].faulted
     last = [m for m in policy.skill_bank.mlps[skill("reach").index].modules() if isinstance(m, torch.nn.Linear)][-1]
-    last.bias.data.fill_(float("inf"))  # an infinite action is held
+    with torch.no_grad():
+        last.bias.fill_(float("inf"))  # an infinite action is held
     held = policy.select_action(f)
     torch.testing.assert_close(held, out)
     assert policy.faults == 2 and policy.current_skill[0].faulted

@@ -149,7 +149,7 @@ def test_plans_file_and_plans_the_bank_cannot_execute(trained, tmp_path):
     policy = DexSkillsPolicy.from_pretrained(ckpt, config=cfg)
     obs = {k: torch.zeros(2, policy.config.input_features[k].shape[0]) for k in policy.config.input_features}
     policy.select_action(obs | {"task": ["Pick up the sponge", "Wipe"]})
-    assert [c.name for c in policy.current_skill] == ["reach", "grasp"] and policy._plan == [[REACH, GRASP], [GRASP]]
+    assert [c.name for c in policy.current_skill] == ["reach", "grasp"] and policy._acting.plan == [[REACH, GRASP], [GRASP]]
     policy.reset()
     with pytest.raises(ValueError, match=r"task\(s\) \['Lift'\] have no plan in .*plans.json"):
         policy.select_action(obs | {"task": ["Lift", "Wipe"]})

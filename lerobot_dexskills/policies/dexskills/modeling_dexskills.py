@@ -43,7 +43,7 @@ from __future__ import annotations
 import json
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -59,7 +59,8 @@ from lerobot_dexskills.layout import FEATURE_DIM, check_feature_layout
 from lerobot_dexskills.policies.dexskills.configuration_dexskills import (
     ENV_STATE, HAPTIC_FEATURES, SKILLS_DONE, DexSkillsConfig,
 )
-from lerobot_dexskills.policies.dexskills.segmenter import MLP, FrozenClassifier, HapticSegmenter
+from lerobot_dexskills.policies.dexskills.onnx_acting import OnnxActing
+from lerobot_dexskills.policies.dexskills.segmenter import MLP, HapticSegmenter
 from lerobot_dexskills.skills import NUM_SKILLS, SKILLS, parse_skill_sequence
 
 _SKILL_BY_NAME = {s.name: s.index for s in SKILLS}
@@ -81,22 +82,51 @@ class CurrentSkill:
     faulted: bool = False  # this frame had NaN/Inf values: the row held its last safe action
 
 
+@dataclass
+class _ActingState:
+    """What acting keeps between the frames of an episode, for every batch row. A plain object:
+    setting an `nn.Module` attribute costs microseconds (it checks for parameters, buffers and
+    submodules), and `select_action` updates these on every frame."""
+
+    smoother: CausalSmoother
+    columns: tuple[np.ndarray, np.ndarray] | None = None  # the segmenter's and the bank's input columns
+    history: np.ndarray | None = None  # [B, H, frame_dim] normalised segmenter frames, oldest first
+    plan: list[list[int]] = field(default_factory=list)
+    plan_pos: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    steps_in_skill: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    executed: np.ndarray | None = None  # each row's skill at the last frame
+    facts: tuple[np.ndarray, ...] | None = None  # the skill facts as arrays, read at an episode's first frame
+    last_action: np.ndarray | None = None
+    tasks: list[str] | None = None  # each row's task string, to re-plan a row whose task changes
+    current_skill: list[CurrentSkill] = field(default_factory=list)
+    bank_inputs: Tensor | None = None  # [B, bank_in] at the last frame
+
+
 class SkillBank(nn.Module):
     """One MLP per skill, observation -> action; only the MLPs of the skills present in a batch run."""
 
     def __init__(self, num_skills: int, in_dim: int, hidden_dims: tuple[int, ...], out_dim: int) -> None:
         super().__init__()
         self.mlps = nn.ModuleList(MLP(in_dim, [*hidden_dims, out_dim], final_activation=False) for _ in range(num_skills))
+        self._acting = [OnnxActing(m) for m in self.mlps]  # a plain attribute: not in the state dict
 
     def forward(self, obs: Tensor, skills: Tensor | np.ndarray) -> Tensor:
         """Actions [B, out_dim] of observations [B, in_dim], row i by the MLP of skill `skills[i]`."""
+        return self._by_skill(obs, skills, self.mlps)
+
+    def act(self, obs: Tensor, skills: Tensor | np.ndarray) -> Tensor:
+        """`forward` for acting: in eval mode each MLP runs through ONNX Runtime (see `OnnxActing`)."""
+        return self._by_skill(obs, skills, self.mlps if self.training else self._acting)
+
+    @staticmethod
+    def _by_skill(obs: Tensor, skills: Tensor | np.ndarray, mlps) -> Tensor:
         ids = skills.cpu().numpy() if isinstance(skills, Tensor) else np.asarray(skills)
+        if len(ids) <= 1 or (ids == ids[0]).all():  # the usual case when acting (no gather / scatter), or no rows at all
+            return mlps[int(ids[0]) if len(ids) else 0](obs)
         present, counts = np.unique(ids, return_counts=True)
-        if len(present) <= 1:  # the usual case when acting (no gather / scatter), or no rows at all
-            return self.mlps[int(present[0]) if len(present) else 0](obs)
         order = torch.as_tensor(np.argsort(ids, kind="stable"), device=obs.device)  # rows grouped by skill
         chunks = obs.index_select(0, order).split(counts.tolist())
-        out = torch.cat([self.mlps[s](x) for s, x in zip(present.tolist(), chunks)])
+        out = torch.cat([mlps[s](x) for s, x in zip(present.tolist(), chunks)])
         return out.index_select(0, torch.argsort(order))  # back in the rows' order
 
 
@@ -157,7 +187,8 @@ class DexSkillsPolicy(PreTrainedPolicy):
         self.register_buffer("class_weight", _class_weights(dataset_meta, config.class_balance), persistent=False)
         self._plans_by_task = _read_plans(config.plans) if config.plans else None
         self.faults = 0
-        self._online_classifier = FrozenClassifier(self.segmenter)  # a plain attribute: not in the state dict
+        seg = self.segmenter  # acting's classifier (a plain attribute: not in the state dict)
+        self._online_classifier = OnnxActing(nn.Sequential(seg.encoder, seg.residual, seg.label_trunk, seg.label_head))
         self.reset()
 
     @classmethod
@@ -215,7 +246,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         if seg_loss is not None:
             loss = loss + cfg.segmenter_loss_weight * seg_loss
         if len(self.episode_length) and real.any():
-            term = F.mse_loss(self._predicted_time_left(bank_obs, labels[real]), self._time_left(batch)[real])
+            term = F.mse_loss(self.termination(bank_obs, labels[real]).squeeze(-1), self._time_left(batch)[real])
             loss = loss + cfg.termination_loss_weight * term
             stats["termination_loss"] = term.item()
         if self.training:
@@ -354,8 +385,8 @@ class DexSkillsPolicy(PreTrainedPolicy):
 
     def _phase(self, steps: Tensor | np.ndarray, skills: Tensor | np.ndarray) -> Tensor:
         """Frames spent in a skill as a fraction of its median demonstrated duration: [B]."""
-        if self._facts is not None and isinstance(steps, np.ndarray):  # acting: numpy costs less than torch's dispatch
-            return torch.from_numpy((steps / self.config.fps / self._facts[0][skills]).astype(np.float32))
+        if self._acting.facts is not None and isinstance(steps, np.ndarray):  # acting: numpy costs less than torch's dispatch
+            return torch.from_numpy((steps / self.config.fps / self._acting.facts[0][skills]).astype(np.float32))
         steps = torch.as_tensor(steps, dtype=torch.float32, device=self.skill_duration_s.device).reshape(-1)
         skills = torch.as_tensor(skills, device=self.skill_duration_s.device).reshape(-1)
         return steps / self.config.fps / self.skill_duration_s[skills]
@@ -391,21 +422,22 @@ class DexSkillsPolicy(PreTrainedPolicy):
             named = [self.config.plan] if self.config.plan else []
             for plan in [*named, *(self._plans_by_task or {}).values()]:
                 self._check_plan(plan)
-        self._history: Tensor | None = None  # [B, H, frame_dim] normalised segmenter frames, oldest first
-        self._smoother = CausalSmoother(self.config.smoothing_window)
-        self._plan: list[list[int]] = []
-        self._plan_pos: np.ndarray = np.zeros(0, dtype=np.int64)
-        self._steps_in_skill: np.ndarray = np.zeros(0, dtype=np.int64)
-        self._executed: np.ndarray | None = None  # each row's skill at the last frame
-        self._facts: tuple[np.ndarray, ...] | None = None  # the skill facts as arrays, read at an episode's first frame
-        self._last_action: Tensor | None = None
-        self._tasks: list[str] | None = None  # each row's task string, to re-plan a row whose task changes
-        self.current_skill: list[CurrentSkill] = []
-        self.bank_inputs: Tensor | None = None  # [B, bank_in] at the last frame
+        self._acting = _ActingState(CausalSmoother(self.config.smoothing_window))
+
+    @property
+    def current_skill(self) -> list[CurrentSkill]:
+        """Each batch row's skill at the last frame (for logging)."""
+        return self._acting.current_skill
+
+    @property
+    def bank_inputs(self) -> Tensor | None:
+        """What the bank and the termination heads saw at the last frame: [B, bank_in]
+        (`termination_tuning` records it)."""
+        return self._acting.bank_inputs
 
     def next_skill(self, rows: list[int] | None = None) -> None:
         """Operator call: advance the plan of the given rows (all by default) to its next skill."""
-        n = len(self._plan)
+        n = len(self._acting.plan)
         rows = list(range(n)) if rows is None else list(rows)
         bad = [r for r in rows if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or not 0 <= r < n]
         if bad:
@@ -416,9 +448,9 @@ class DexSkillsPolicy(PreTrainedPolicy):
 
     def _advance(self, row: int, steps: int = 0) -> None:
         """Move the row's plan on; `steps` is its frame count in the new skill (0: this frame is its first)."""
-        if self._plan_pos[row] < len(self._plan[row]) - 1:
-            self._plan_pos[row] += 1
-            self._steps_in_skill[row] = steps
+        if self._acting.plan_pos[row] < len(self._acting.plan[row]) - 1:
+            self._acting.plan_pos[row] += 1
+            self._acting.steps_in_skill[row] = steps
 
     def _check_plan(self, plan: str | list[int]) -> list[int]:
         """A plan's skill indices; unknown names and skills without demonstrations are errors."""
@@ -443,10 +475,11 @@ class DexSkillsPolicy(PreTrainedPolicy):
             return [self._check_plan(self._plans_by_task[t]) for t in tasks]
         return [self._check_plan(t) for t in tasks]
 
-    def _acting_inputs(self, batch: dict) -> tuple[dict[str, Tensor], int, list[str] | None]:
-        """The observation as float32 [B, D] tensors, its batch size and per-row task strings,
-        every problem a `ValueError` naming the key and what was expected. Nothing is changed
-        before this returns, so a refused call leaves the policy as it was."""
+    def _acting_inputs(self, batch: dict) -> tuple[np.ndarray, int, list[str] | None]:
+        """The observation as one float32 array [B, D] on the host (`acting_keys` side by side),
+        its batch size and per-row task strings, every problem a `ValueError` naming the key and
+        what was expected. Nothing is changed before this returns, so a refused call leaves the
+        policy as it was."""
         obs = {}
         for key in self.config.acting_keys:
             ft = self.config.input_features[key]
@@ -460,15 +493,15 @@ class DexSkillsPolicy(PreTrainedPolicy):
                 raise ValueError(f"{key} must hold real numbers, got dtype {x.dtype}")
             if x.ndim != 2 or x.shape[-1] != ft.shape[0]:
                 raise ValueError(f"{key} must be [B, {ft.shape[0]}], got {tuple(x.shape)}")
-            obs[key] = x.to(device=self.skill_duration_s.device, dtype=torch.float32)
+            obs[key] = (x if x.dtype == torch.float32 and x.device.type == "cpu" else x.to("cpu", torch.float32)).detach().numpy()
         sizes = {k: x.shape[0] for k, x in obs.items()}
         n = next(iter(sizes.values()))
         if len(set(sizes.values())) > 1:
             raise ValueError(f"observation keys have different batch sizes {sizes}; expected one batch size")
         if n == 0:
             raise ValueError("the observation batch is empty (batch size 0); send at least one row")
-        if self._history is not None and self._history.shape[0] != n:
-            raise ValueError(f"batch size changed from {self._history.shape[0]} to {n} mid-episode; call reset() first")
+        if self._acting.history is not None and self._acting.history.shape[0] != n:
+            raise ValueError(f"batch size changed from {self._acting.history.shape[0]} to {n} mid-episode; call reset() first")
         tasks = batch.get("task")
         if isinstance(tasks, str):
             tasks = [tasks] * n
@@ -476,21 +509,35 @@ class DexSkillsPolicy(PreTrainedPolicy):
             tasks = list(tasks)
             if len(tasks) != n or not all(isinstance(t, str) for t in tasks):
                 raise ValueError(f"task must be a string or {n} strings (one per row), got {len(tasks)} item(s)")
-        return obs, n, tasks
+        return np.concatenate(list(obs.values()), axis=1), n, tasks
 
-    def _safe_inputs(self, obs: dict[str, Tensor]) -> tuple[dict[str, Tensor], Tensor, Tensor]:
+    def _safe_inputs(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Inputs clipped to +-`input_clip` (normalised units: training std) where finite; the rows
         whose frame is all finite, and the rows with a clipped value."""
-        finite = torch.cat(list(obs.values()), dim=-1).isfinite().all(-1)
+        ok = np.isfinite(x)
         clip = self.config.input_clip
-        clipped = torch.cat([(x.abs() > clip) & x.isfinite() for x in obs.values()], dim=-1).any(-1)
-        return {k: x.clamp(-clip, clip) for k, x in obs.items()}, finite, clipped
+        clipped = ((np.abs(x) > clip) & ok).any(axis=1)
+        return np.clip(x, -clip, clip), ok.all(axis=1), clipped
 
-    def _window_from_history(self) -> dict[str, Tensor]:
-        """A one-frame-per-offset batch from the history, edge-padded like LeRobot's loader."""
-        h = self._history.shape[1]
+    def _acting_columns(self) -> tuple[np.ndarray, np.ndarray]:
+        """Where the segmenter's frame and the bank's inputs (its phase aside) sit among the
+        acting inputs, read off `_frame` and `_bank_obs` themselves fed each column's own index:
+        acting selects what training does. Acting runs on the host in numpy: at batch 1 a torch
+        operation costs microseconds of dispatch, a numpy one a fraction of that."""
+        cfg = self.config
+        widths = [cfg.input_features[k].shape[0] for k in cfg.acting_keys]
+        index = torch.arange(sum(widths), dtype=torch.float64, device=self.feature_dims.device)
+        probe = {k: x[None] for k, x in zip(cfg.acting_keys, index.split(widths))}  # [1, D] per key
+        frame = self._frame({k: x[:, None] for k, x in probe.items()}, 0)[0]
+        bank = self._bank_obs(probe, index.new_zeros(1))[0, : self.bank_in - int(cfg.skill_bank_phase)]
+        return frame.long().cpu().numpy(), bank.long().cpu().numpy()
+
+    def _window_from_history(self) -> np.ndarray:
+        """The segmenter's input windows [B, input_dim] from the history, edge-padded like LeRobot's loader."""
+        history = self._acting.history
+        h = history.shape[1]
         idx = [max(0, h - 1 + d) for d in self.config.input_indices]
-        return torch.cat([self._history[:, i] for i in idx], dim=-1)
+        return history[:, idx].reshape(len(history), -1)
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict[str, Tensor], **kwargs) -> Tensor:
@@ -506,81 +553,88 @@ class DexSkillsPolicy(PreTrainedPolicy):
         Faults (counted in `faults`, flagged in `current_skill`): a frame with NaN/Inf values (the
         row holds its last safe action, its recognition confidence is 0), a value beyond
         +-`input_clip` training std (clipped), an action that comes out non-finite (held)."""
-        obs, n, tasks = self._acting_inputs(batch)
-        cfg = self.config
-        starting = self._history is None
+        x, n, tasks = self._acting_inputs(batch)
+        cfg, st = self.config, self._acting
+        device = self.skill_duration_s.device
+        starting = st.history is None
         replan: list[int] = []  # rows starting a plan: all at the first frame, later a row whose task changed
         if cfg.mode == "plan":
             if starting:
                 replan = list(range(n))
             elif cfg.plan is None and tasks is not None:
-                replan = [r for r in range(n) if self._tasks is None or tasks[r] != self._tasks[r]]
+                replan = [r for r in range(n) if st.tasks is None or tasks[r] != st.tasks[r]]
         plans = self._plans_for([tasks[r] for r in replan] if tasks is not None else None, len(replan)) if replan else []
 
-        obs, finite, clipped = self._safe_inputs(obs)
-        frame = self._frame({k: x.unsqueeze(1) for k, x in obs.items()}, 0)
+        x, finite, clipped = self._safe_inputs(x)
+        if st.columns is None:
+            st.columns = self._acting_columns()
+        frame = x[:, st.columns[0]]
         if starting:
             # Non-finite values of a first frame enter as 0 (the training mean); later bad frames
             # repeat the row's last frame, so the history, hence every window, stays finite.
-            self._history = frame.nan_to_num(0.0, 0.0, 0.0).unsqueeze(1)
-            self._last_action = frame.new_zeros(n, self.action_dim)
-            self._plan = [[] for _ in range(n)]
-            self._plan_pos = np.zeros(n, dtype=np.int64)
-            self._steps_in_skill = np.full(n, -1, dtype=np.int64)  # frames in the executed skill: 0 at this frame
-            self._executed = None
-            self._facts = tuple(getattr(self, name).cpu().numpy() for name in SKILL_FACTS)
+            st.history = np.nan_to_num(frame, nan=0.0, posinf=0.0, neginf=0.0)[:, None]
+            st.last_action = np.zeros((n, self.action_dim), dtype=np.float32)
+            st.plan = [[] for _ in range(n)]
+            st.plan_pos = np.zeros(n, dtype=np.int64)
+            st.steps_in_skill = np.full(n, -1, dtype=np.int64)  # frames in the executed skill: 0 at this frame
+            st.executed = None
+            st.facts = tuple(getattr(self, name).cpu().numpy() for name in SKILL_FACTS)
         else:
-            frame = torch.where(finite[:, None], frame, self._history[:, -1])
+            frame = np.where(finite[:, None], frame, st.history[:, -1])
             keep = -cfg.input_indices[0]
-            self._history = torch.cat([self._history[:, -keep:], frame.unsqueeze(1)], dim=1)
+            st.history = np.concatenate([st.history[:, -keep:], frame[:, None]], axis=1)
         for r, plan in zip(replan, plans):
-            self._plan[r], self._plan_pos[r], self._steps_in_skill[r] = plan, 0, -1  # 0 at this frame
-        self._tasks = tasks
-        window = self._window_from_history()
-        logits = self._classify(window)[0] if self.training else self._online_classifier(window)
-        recognised, confidence = self._smoother.update(logits.softmax(-1).cpu().numpy())
+            st.plan[r], st.plan_pos[r], st.steps_in_skill[r] = plan, 0, -1  # 0 at this frame
+        st.tasks = tasks
+        window = torch.from_numpy(self._window_from_history())
+        logits = self._classify(window.to(device))[0] if self.training else self._online_classifier(window)
+        recognised, confidence = st.smoother.update(logits.softmax(-1).cpu().numpy())
 
-        self._steps_in_skill += 1
+        st.steps_in_skill += 1
         if cfg.mode == "recognise":
             skills = recognised.copy()
-            if self._executed is not None:
-                self._steps_in_skill[skills != self._executed] = 0
+            if st.executed is not None:
+                st.steps_in_skill[skills != st.executed] = 0
         else:
             if cfg.transition == "oracle":
                 self._oracle_transition(batch)
             skills = self._planned_skills()
-        self._executed = skills
-        bank_obs = self._bank_obs(obs, self._phase(self._steps_in_skill, skills)).nan_to_num(0.0, 0.0, 0.0)
-        self.bank_inputs = bank_obs  # what the bank and the heads saw (`termination_tuning` records it)
-        action = self.skill_bank(bank_obs, skills)
-        held = ~finite | ~action.isfinite().all(-1)
+        st.executed = skills
+        parts = [x[:, st.columns[1]]]
+        if cfg.skill_bank_phase:
+            parts.append(self._phase(st.steps_in_skill, skills).numpy()[:, None])
+        bank_obs = torch.from_numpy(np.nan_to_num(np.concatenate(parts, axis=1), nan=0.0, posinf=0.0, neginf=0.0)).to(device)
+        st.bank_inputs = bank_obs  # what the bank and the heads saw (`termination_tuning` records it)
+        action = self.skill_bank.act(bank_obs, skills).cpu().numpy()
+        held = ~finite | ~np.isfinite(action).all(axis=1)
         faulted = held | clipped
-        if bool(faulted.any()):
+        if faulted.any():
             self.faults += int(faulted.sum())
             logging.warning("dexskills: %d row(s) with NaN/Inf observations or actions (held at the last safe action), "
                             "%d with values beyond %g training std (clipped)", int(held.sum()), int(clipped.sum()), cfg.input_clip)
-            action = torch.where(held[:, None], self._last_action, action)
-            confidence = np.where(finite.cpu().numpy(), confidence, 0.0)
-        self._last_action = action
-        self.current_skill = [CurrentSkill(int(s), SKILLS[int(s)].name, float(c), bool(f))
-                              for s, c, f in zip(skills, confidence, faulted.tolist())]
+            action = np.where(held[:, None], st.last_action, action)
+            confidence = np.where(finite, confidence, 0.0)
+        st.last_action = action
+        st.current_skill = [CurrentSkill(int(s), SKILLS[int(s)].name, float(c), bool(f))
+                            for s, c, f in zip(skills, confidence, faulted.tolist())]
         if cfg.mode == "plan" and cfg.transition == "auto":  # decides the next frame's skill
             self._auto_transition(recognised, confidence, bank_obs, skills)
-        return action
+        return torch.from_numpy(action.copy()).to(device)  # a copy: the caller may change it in place
 
     def _planned_skills(self) -> np.ndarray:
-        return np.array([plan[pos] for plan, pos in zip(self._plan, self._plan_pos)])
+        return np.array([plan[pos] for plan, pos in zip(self._acting.plan, self._acting.plan_pos)])
 
     def _predicted_time_left(self, bank_obs: Tensor, skills: Tensor | np.ndarray) -> Tensor:
-        """The termination heads' time left to the goal (s) [B], from the bank's observation."""
-        return self.termination(bank_obs, skills).squeeze(-1)
+        """The termination heads' time left to the goal (s) [B], from the bank's observation (as
+        when acting: see `SkillBank.act`)."""
+        return self.termination.act(bank_obs, skills).squeeze(-1)
 
     def _time_left_now(self, bank_obs: Tensor, skills: np.ndarray, rows: np.ndarray) -> np.ndarray:
         """The predicted time left to each row's skill goal for `rows` (a mask; the heads run on
         those only), NaN elsewhere, where the heads are not consulted and for skills whose head was
         not trained (see the module docstring)."""
         left = np.full(len(skills), np.nan)
-        rows = rows & (self._facts[3][skills] > 0)
+        rows = rows & (self._acting.facts[3][skills] > 0)
         if self.config.termination_left_s is not None and rows.any():
             obs = bank_obs[torch.as_tensor(rows, device=bank_obs.device)]
             left[rows] = self._predicted_time_left(obs, skills[rows]).detach().cpu().numpy()
@@ -590,24 +644,24 @@ class DexSkillsPolicy(PreTrainedPolicy):
         """Plan position = the env's count of completed skills (the last skill once all are done)."""
         if SKILLS_DONE not in batch:
             raise ValueError(f"transition='oracle' needs {SKILLS_DONE!r} in every observation (the env's skill-goal count)")
-        done = torch.as_tensor(batch[SKILLS_DONE]).reshape(len(self._plan), -1)[:, 0].nan_to_num(0).cpu().numpy()
-        for r, plan in enumerate(self._plan):
+        done = torch.as_tensor(batch[SKILLS_DONE]).reshape(len(self._acting.plan), -1)[:, 0].nan_to_num(0).cpu().numpy()
+        for r, plan in enumerate(self._acting.plan):
             pos = int(np.clip(done[r], 0, len(plan) - 1))
-            if pos != self._plan_pos[r]:
-                self._plan_pos[r], self._steps_in_skill[r] = pos, 0
+            if pos != self._acting.plan_pos[r]:
+                self._acting.plan_pos[r], self._acting.steps_in_skill[r] = pos, 0
 
     def _auto_transition(self, recognised: np.ndarray, confidence: np.ndarray, bank_obs: Tensor, skills: np.ndarray) -> None:
         """The auto rule of the module docstring, after a frame's action (`bank_obs`: its inputs):
         a row whose skill ends moves on at its next frame."""
         cfg = self.config
-        pos = self._plan_pos
-        last = np.array([p >= len(plan) - 1 for plan, p in zip(self._plan, pos)])
-        elapsed = self._steps_in_skill / cfg.fps + 1e-6  # the durations are float32 seconds of whole frames
-        may_end = ~last & (elapsed >= cfg.min_skill_fraction * self._facts[1][skills])
-        must_end = ~last & (elapsed >= cfg.max_skill_fraction * self._facts[2][skills])
+        pos = self._acting.plan_pos
+        last = np.array([p >= len(plan) - 1 for plan, p in zip(self._acting.plan, pos)])
+        elapsed = self._acting.steps_in_skill / cfg.fps + 1e-6  # the durations are float32 seconds of whole frames
+        may_end = ~last & (elapsed >= cfg.min_skill_fraction * self._acting.facts[1][skills])
+        must_end = ~last & (elapsed >= cfg.max_skill_fraction * self._acting.facts[2][skills])
         time_left = self._time_left_now(bank_obs, skills, may_end & ~must_end)
         for r in np.flatnonzero(may_end | must_end):
-            recognised_next = cfg.switch_confidence is not None and recognised[r] == self._plan[r][pos[r] + 1] and confidence[r] >= cfg.switch_confidence
+            recognised_next = cfg.switch_confidence is not None and recognised[r] == self._acting.plan[r][pos[r] + 1] and confidence[r] >= cfg.switch_confidence
             goal_reached = time_left[r] < cfg.termination_left_s if cfg.termination_left_s is not None else False  # NaN: not run
             if must_end[r] or recognised_next or goal_reached:
                 self._advance(r, steps=-1)

@@ -64,12 +64,17 @@ class ScaleFloorProbe(ProcessorStep):
     """Appends rows of 0 and 1 to each guarded tensor (batch first); `ScaleFloorStep` removes them."""
 
     keys: list[str] = field(default_factory=list)
+    _probes: dict = field(default_factory=dict, init=False, repr=False)  # by (shape, dtype, device): built once
 
     def __call__(self, transition: EnvTransition) -> EnvTransition:
         out = transition.copy()
         for (where, key), x in _guarded(transition, self.keys).items():
-            probe = torch.tensor([0.0, 1.0], dtype=x.dtype, device=x.device).view(PROBE_ROWS, *[1] * (x.ndim - 1))
-            _put(out, where, key, torch.cat([x, probe.expand(PROBE_ROWS, *x.shape[1:])]))
+            shape = (PROBE_ROWS, *x.shape[1:])
+            probe = self._probes.get((shape, x.dtype, x.device))
+            if probe is None:
+                values = torch.tensor([0.0, 1.0], dtype=x.dtype, device=x.device).view(PROBE_ROWS, *[1] * (x.ndim - 1))
+                probe = self._probes[(shape, x.dtype, x.device)] = values.expand(shape).contiguous()
+            _put(out, where, key, torch.cat([x, probe]))
         return out
 
     def get_config(self) -> dict[str, Any]:
@@ -88,17 +93,26 @@ class ScaleFloorStep(ProcessorStep):
 
     keys: list[str] = field(default_factory=list)
     floor: float = 1e-2
+    _maps: dict = field(default_factory=dict, init=False, repr=False)  # key -> (probe rows, divisor or None)
 
     def __call__(self, transition: EnvTransition) -> EnvTransition:
         out = transition.copy()
         for (where, key), y in _guarded(transition, self.keys).items():
-            y, (y0, y1) = y[:-PROBE_ROWS], y[-PROBE_ROWS:]
-            gain = y1 - y0  # y = (x - mean) / std: 1 / std (+ eps) per dim
-            small = gain.abs() > 1 / self.floor
-            if bool(small.any()):
-                y = torch.where(small, y / torch.where(small, gain, torch.ones_like(gain)), y)  # x - mean
+            y, probed = y[:-PROBE_ROWS], y[-PROBE_ROWS:]
+            known = self._maps.get(key)
+            if known is None or not torch.equal(known[0], probed):  # the first call, or the normaliser changed
+                known = self._maps[key] = (probed.clone(), self._divisor(probed))
+            if known[1] is not None:
+                y = y / known[1]  # x - mean on the small-scale dims, unchanged elsewhere
             _put(out, where, key, y)
         return out
+
+    def _divisor(self, probed: torch.Tensor) -> torch.Tensor | None:
+        """What to divide the normalised values by: the normaliser's gain on dims whose raw scale
+        is below the floor, 1 elsewhere; None when no dim is."""
+        gain = probed[1] - probed[0]  # y = (x - mean) / std: 1 / std (+ eps) per dim
+        small = gain.abs() > 1 / self.floor
+        return torch.where(small, gain, torch.ones_like(gain)) if bool(small.any()) else None
 
     def get_config(self) -> dict[str, Any]:
         return {"keys": list(self.keys), "floor": self.floor}

@@ -22,7 +22,6 @@ every optimiser (untrained, random but fixed), which this module does not reprod
 
 from __future__ import annotations
 
-import warnings
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 
@@ -248,36 +247,3 @@ class HapticSegmenter(nn.Module):
         """Label decoder only: what stage 2 of "pre-trained AE + LD" trains on CE with the AE frozen."""
         yield from self.label_trunk.parameters()
         yield from self.label_head.parameters()
-
-
-class FrozenClassifier:
-    """The segmenter's inference path (encoder, residual blocks, label decoder: logits) as one
-    frozen TorchScript graph, for acting one frame at a time.
-
-    At batch 1 on a CPU the eager path spends about a third of its time dispatching some 50
-    Python modules; the frozen graph (weights folded in as constants) skips that, about 25%
-    less per call. TorchScript is used because it needs no C++ toolchain and builds in
-    milliseconds (`torch.compile` needs both a compiler and ~45 s here). The graph is rebuilt
-    whenever a weight changes (optimiser steps and `load_state_dict` update weights in place,
-    which bumps their version counters) or the input's device or dtype changes.
-    """
-
-    def __init__(self, segmenter: HapticSegmenter) -> None:
-        self.segmenter = segmenter
-        self._path = nn.Sequential(segmenter.encoder, segmenter.residual, segmenter.label_trunk, segmenter.label_head)
-        self._weights = list(self._path.parameters())
-        self._key: tuple | None = None
-        self._graph: torch.jit.ScriptModule | None = None
-
-    @torch.no_grad()
-    def __call__(self, x: torch.Tensor) -> torch.Tensor:
-        """Logits [B, num_classes] of input windows x [B, input_dim] (the segmenter in eval mode)."""
-        if self.segmenter.training:
-            raise RuntimeError("FrozenClassifier is for inference: put the segmenter in eval mode")
-        key = (x.device, x.dtype, *(w._version for w in self._weights))
-        if key != self._key:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", DeprecationWarning)  # torch.jit.freeze: see the class docstring
-                self._graph = torch.jit.freeze(torch.jit.trace(self._path.eval(), x[:1]))
-            self._key = key
-        return self._graph(x)
