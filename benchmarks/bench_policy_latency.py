@@ -6,8 +6,9 @@ Every call gets one new frame (batch 1), as `lerobot-eval` sends them; ACT is st
 (`observation.state` + `observation.environment_state`, which it requires without cameras)
 with `n_action_steps=1`, so every call runs its network. Each policy is timed alone and with its
 pre/post-processors (LeRobot's pipelines: batching, device, normalisation; dexskills' scale floor),
-which `lerobot-eval` and the robot run around every call. Untrained weights time the same as
-trained ones; pass `--policy` to time a checkpoint instead. Prints p50 / p99 / mean in ms.
+which `lerobot-eval` and the robot run around every call, and with the segmenter's int8 weights
+(`--policy.int8_acting=true`). Untrained weights time the same as trained ones; pass `--policy` to
+time a checkpoint instead. Prints p50 / p99 / mean in ms.
 """
 
 from __future__ import annotations
@@ -28,12 +29,12 @@ STATE = PolicyFeature(FeatureType.STATE, (27,))
 ACTION = PolicyFeature(FeatureType.ACTION, (9,))
 
 
-def dexskills(mode: str, path: str | None) -> DexSkillsPolicy:
+def dexskills(mode: str, path: str | None, int8: bool = False) -> DexSkillsPolicy:
     if path:
         policy = DexSkillsPolicy.from_pretrained(path)
-        policy.config.mode, policy.config.plan = mode, "reach,grasp,lift_with_grasp"
+        policy.config.mode, policy.config.plan, policy.config.int8_acting = mode, "reach,grasp,lift_with_grasp", int8
         return policy
-    cfg = DexSkillsConfig(device="cpu", mode=mode, plan="reach,grasp,lift_with_grasp")
+    cfg = DexSkillsConfig(device="cpu", mode=mode, plan="reach,grasp,lift_with_grasp", int8_acting=int8)
     cfg.input_features = {"observation.state": STATE, "observation.haptic_features": PolicyFeature(FeatureType.STATE, (83,))}
     cfg.output_features = {"action": ACTION}
     return DexSkillsPolicy(cfg)
@@ -86,11 +87,14 @@ def main() -> None:
     frames = [{"observation.state": torch.randn(1, 27), "observation.haptic_features": torch.randn(1, 83)} for _ in range(512)]
     act_frames = [{"observation.state": f["observation.state"], "observation.environment_state": f["observation.haptic_features"]} for f in frames]
     plan, recognise, act_policy = dexskills("plan", args.policy), dexskills("recognise", args.policy), act()
+    plan8, recognise8 = dexskills("plan", args.policy, int8=True), dexskills("recognise", args.policy, int8=True)
     rows = [
         ("dexskills plan (auto transitions)", time_calls(plan, frames, args.calls)),
         ("dexskills plan + processors", time_calls(plan, frames, args.calls, processors(plan, args.policy))),
+        ("dexskills plan + processors, int8_acting", time_calls(plan8, frames, args.calls, processors(plan8, args.policy))),
         ("dexskills recognise", time_calls(recognise, frames, args.calls)),
         ("dexskills recognise + processors", time_calls(recognise, frames, args.calls, processors(recognise, args.policy))),
+        ("dexskills recognise + processors, int8_acting", time_calls(recognise8, frames, args.calls, processors(recognise8, args.policy))),
         ("ACT state-only, n_action_steps=1", time_calls(act_policy, act_frames, args.calls)),
         ("ACT + processors", time_calls(act_policy, act_frames, args.calls, processors(act_policy, None))),
     ]

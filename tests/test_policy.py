@@ -425,6 +425,36 @@ def test_online_classifier_matches_eager_and_follows_weight_updates():
         policy.train()._online_classifier(x)
 
 
+def test_int8_acting_quantises_only_the_acting_classifier():
+    """int8_acting: the acting classifier's logits are int8 ONNX Runtime's (close to, not equal
+    to, float32's); the float32 graph comes back when the flag is off; offline `_classify` is
+    never quantised."""
+    torch.manual_seed(0)
+    policy = DexSkillsPolicy(tiny_config(mode="recognise")).eval()
+    x = torch.randn(32, policy.segmenter.input_dim)
+    exact = policy._classify(x)[0]
+    rows = [policy._online_classifier(x[i:i + 1], int8=True) for i in range(len(x))]  # batch 1, as when acting
+    quantised = torch.cat(rows)
+    assert not torch.equal(quantised, exact)
+    assert (quantised - exact).abs().mean() < 0.25 * exact.abs().mean()  # a 32-wide untrained net: ~0.13
+    torch.testing.assert_close(policy._online_classifier(x), exact)
+    policy.config.int8_acting = True
+    policy.select_action(frame(1))
+    assert policy._online_classifier._key[2] is True  # the flag reached the acting path
+
+
+def test_skill_bank_acts_as_it_trains():
+    """`SkillBank.act`: ONNX Runtime in eval mode equals the module (one skill per batch or mixed
+    rows); in train mode it is the module itself, gradients and all."""
+    policy = DexSkillsPolicy(tiny_config()).eval()
+    obs, skills = torch.randn(5, policy.bank_in), np.array([3, 3, 0, 3, 7])
+    for rows in (skills, np.full(5, 3)):
+        torch.testing.assert_close(policy.skill_bank.act(obs, rows), policy.skill_bank(obs, rows))
+    policy.train()
+    policy.skill_bank.act(obs, skills).sum().backward()
+    assert policy.skill_bank.mlps[7][0].weight.grad is not None
+
+
 def test_pretrained_ae_trains_its_autoencoder_without_dropout():
     def rates(module):
         return {m.p for m in module.modules() if isinstance(m, torch.nn.Dropout)}

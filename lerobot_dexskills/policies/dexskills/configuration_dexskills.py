@@ -172,6 +172,12 @@ class DexSkillsConfig(PreTrainedConfig):
         input_clip: online inputs are clipped to +-input_clip in normalised units (training std): far
             outside what training saw the networks' outputs mean nothing (an input of 3e38 gave an
             infinite action); each clipped row counts as a fault.
+        int8_acting: acting on a CPU runs the segmenter's classifier with int8 weights (ONNX Runtime's
+            dynamic quantisation, per output channel) instead of float32: about a third of its time
+            per frame at batch 1, at the cost of its logits' rounding (on the release's long-horizon
+            recordings online recognition picks the same skill on 99.0% of frames, README). The bank,
+            the termination heads, training and offline segmentation (`segment`, `evaluate`,
+            `annotate`) always run in float32.
 
     Optimiser: AdamW (`optimizer_lr`, `optimizer_weight_decay`, `optimizer_grad_clip_norm`; torch's
     fused kernel, `FusedAdamWConfig`), cosine
@@ -232,6 +238,7 @@ class DexSkillsConfig(PreTrainedConfig):
     termination_left_s: float | None = 0.025
     switch_confidence: float | None = 0.6
     input_clip: float = 10.0
+    int8_acting: bool = False
 
     optimizer_lr: float = 2e-3
     optimizer_weight_decay: float = 1e-4

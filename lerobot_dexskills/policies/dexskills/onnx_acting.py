@@ -25,37 +25,37 @@ from torch import nn
 
 class OnnxActing:
     """`module(x)` for float32 inputs x [B, D] in eval mode, through ONNX Runtime on the CPU;
-    with `int8`, its weights quantised to int8 (see `int8_graph`)."""
+    with `int8=True`, its weights quantised to int8 (see `int8_graph`)."""
 
-    def __init__(self, module: nn.Module, int8: bool = False) -> None:
-        self.module, self.int8 = module, int8
+    def __init__(self, module: nn.Module) -> None:
+        self.module = module
         self._weights = list(module.parameters())
         self._children = list(module.children())
         self._key: tuple | None = None
         self._session: ort.InferenceSession | None = None
 
-    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+    def __call__(self, x: torch.Tensor, int8: bool = False) -> torch.Tensor:
         if any(m.training for m in self._children):
             raise RuntimeError("OnnxActing is for inference: put the module in eval mode")
         if x.device.type != "cpu":
             with torch.no_grad():
                 return self.module(x)
         threads = torch.get_num_threads()
-        key = (x.dtype, threads, *(w._version for w in self._weights))
+        key = (x.dtype, threads, int8, *(w._version for w in self._weights))
         if key != self._key:
-            self._session = self._build(x, threads)
+            self._session = self._build(x, threads, int8)
             self._key = key
         (y,) = self._session.run(None, {"x": x.contiguous().numpy()})
         return torch.from_numpy(y)
 
-    def _build(self, x: torch.Tensor, threads: int) -> ort.InferenceSession:
+    def _build(self, x: torch.Tensor, threads: int, int8: bool) -> ort.InferenceSession:
         graph = io.BytesIO()
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # the TorchScript-based exporter's deprecation notice
             # eval(): the exporter restores the wrapper's own mode, recursively, when it is done
             torch.onnx.export(self.module.eval(), (x[:1],), graph, input_names=["x"], output_names=["y"],
                               dynamic_axes={"x": {0: "batch"}, "y": {0: "batch"}}, dynamo=False)
-        model = int8_graph(graph.getvalue()) if self.int8 else graph.getvalue()
+        model = int8_graph(graph.getvalue()) if int8 else graph.getvalue()
         options = ort.SessionOptions()
         options.intra_op_num_threads, options.inter_op_num_threads = threads, 1  # as many as torch is allowed
         options.add_session_config_entry("session.intra_op.allow_spinning", "0")  # no busy-waiting between frames
