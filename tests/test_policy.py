@@ -438,9 +438,11 @@ def test_int8_acting_quantises_only_the_acting_classifier():
     assert not torch.equal(quantised, exact)
     assert (quantised - exact).abs().mean() < 0.25 * exact.abs().mean()  # a 32-wide untrained net: ~0.13
     torch.testing.assert_close(policy._online_classifier(x), exact)
-    policy.config.int8_acting = True
-    policy.select_action(frame(1))
-    assert policy._online_classifier._key[2] is True  # the flag reached the acting path
+    for flag in (False, True):  # the config's flag reaches the acting path (int8 by default)
+        policy.config.int8_acting = flag
+        policy.reset()
+        policy.select_action(frame(1))
+        assert policy._online_classifier._key[2] is flag
 
 
 def test_skill_bank_acts_as_it_trains():

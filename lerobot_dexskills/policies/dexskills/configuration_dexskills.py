@@ -173,10 +173,13 @@ class DexSkillsConfig(PreTrainedConfig):
             outside what training saw the networks' outputs mean nothing (an input of 3e38 gave an
             infinite action); each clipped row counts as a fault.
         int8_acting: acting on a CPU runs the segmenter's classifier with int8 weights (ONNX Runtime's
-            dynamic quantisation, per output channel) instead of float32: about a third of its time
-            per frame at batch 1, at the cost of its logits' rounding (on the release's long-horizon
-            recordings online recognition picks the same skill on 99.0% of frames, README). The bank,
-            the termination heads, training and offline segmentation (`segment`, `evaluate`,
+            dynamic quantisation, per output channel; False: float32, the trained values): at batch
+            1 about a third of float32's time, so `select_action` with its processors meets a p99 of
+            1 ms on one core. Measured to hold: on the release's long-horizon recordings online
+            recognition picks the same skill as float32 on 99.0% of frames (accuracy 0.465 against
+            0.467); in the simulated closed loop all 200 episodes of (b) and (c) on development seeds
+            250,000-250,004 went as with float32, transition for transition (README). The bank, the
+            termination heads, training and offline segmentation (`segment`, `evaluate`,
             `annotate`) always run in float32.
 
     Optimiser: AdamW (`optimizer_lr`, `optimizer_weight_decay`, `optimizer_grad_clip_norm`; torch's
@@ -238,7 +241,7 @@ class DexSkillsConfig(PreTrainedConfig):
     termination_left_s: float | None = 0.025
     switch_confidence: float | None = 0.6
     input_clip: float = 10.0
-    int8_acting: bool = False
+    int8_acting: bool = True
 
     optimizer_lr: float = 2e-3
     optimizer_weight_decay: float = 1e-4
