@@ -70,6 +70,7 @@ def rollout(robot: UR5Allegro, policy_path: Path | str, *, steps: int, plan: str
         raise ValueError(f"{policy_path}: its skill bank reads {ENV_STATE} (the object's pose), which robot {robot} "
                          f"({backend} backend) does not measure: give --sim-task on the sim backend, or train the "
                          f"bank without it (--policy.skill_bank_keys='[{STATE},{HAPTIC_FEATURES}]')")  # fmt: skip
+    policy.prepare_acting()  # before the robot runs: building the graphs at its first frame would stall it
     robot.connect()
     env = None
     try:

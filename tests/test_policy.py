@@ -445,6 +445,19 @@ def test_int8_acting_quantises_only_the_acting_classifier():
         assert policy._online_classifier._key[2] is flag
 
 
+def test_prepare_acting_builds_every_graph_before_the_first_frame():
+    policy = DexSkillsPolicy(tiny_config())
+    policy.skill_episodes[5] = 0  # a skill without demonstrations never acts: no graph for it
+    policy.prepare_acting()
+    assert not policy.training and policy._online_classifier._session is not None
+    built = [s for s in range(20) if policy.skill_bank._acting[s]._session is not None]
+    assert built == [s for s in range(20) if s != 5]
+    assert all(policy.termination._acting[s]._session is not None for s in built)
+    key = policy._online_classifier._key
+    policy.select_action({**frame(1), "task": "reach"})
+    assert policy._online_classifier._key == key  # the first frame builds nothing
+
+
 def test_skill_bank_acts_as_it_trains():
     """`SkillBank.act`: ONNX Runtime in eval mode equals the module (one skill per batch or mixed
     rows); in train mode it is the module itself, gradients and all."""

@@ -424,6 +424,20 @@ class DexSkillsPolicy(PreTrainedPolicy):
                 self._check_plan(plan)
         self._acting = _ActingState(CausalSmoother(self.config.smoothing_window))
 
+    @torch.no_grad()
+    def prepare_acting(self) -> None:
+        """Build the acting graphs now (the classifier's, and the bank's and termination heads' of
+        every skill with demonstrations) rather than at the first frame that needs each: an export
+        holds the interpreter for up to a second, longer than a robot's control loop may wait."""
+        self.eval()
+        device = self.skill_duration_s.device
+        self._online_classifier(torch.zeros(1, self.segmenter.input_dim, device=device), int8=self.config.int8_acting)
+        obs = torch.zeros(1, self.bank_in, device=device)
+        for s in range(NUM_SKILLS):
+            if int(self.skill_episodes[s]) != 0:  # -1: trained without metadata, every skill may act
+                self.skill_bank.act(obs, [s])
+                self.termination.act(obs, [s])
+
     @property
     def current_skill(self) -> list[CurrentSkill]:
         """Each batch row's skill at the last frame (for logging)."""
