@@ -600,8 +600,8 @@ class DexSkillsPolicy(PreTrainedPolicy):
         for r, plan in zip(replan, plans):
             st.plan[r], st.plan_pos[r], st.steps_in_skill[r] = plan, 0, -1  # 0 at this frame
         st.tasks = tasks
-        window = torch.from_numpy(self._window_from_history())
-        logits = self._classify(window.to(device))[0] if self.training else self._online_classifier(window, int8=cfg.int8_acting)
+        window = torch.from_numpy(self._window_from_history()).to(device)  # on an accelerator the modules run there
+        logits = self._classify(window)[0] if self.training else self._online_classifier(window, int8=cfg.int8_acting)
         recognised, confidence = st.smoother.update(logits.softmax(-1).cpu().numpy())
 
         st.steps_in_skill += 1
