@@ -209,6 +209,22 @@ def test_plan_mode_follows_the_sequence_with_operator_and_auto_transitions():
     assert names[:9] == ["reach"] * 9 and names[-1] == "grasp"
 
 
+@pytest.mark.parametrize(("frames", "ends_after"), [(1, 1), (2, 4), (3, None)])
+def test_auto_transition_waits_for_termination_frames_in_a_row(frames, ends_after):
+    policy = DexSkillsPolicy(tiny_config(plan="reach,grasp", transition="auto", switch_confidence=None,
+                                         termination_frames=frames)).eval()
+    reach = skill("reach").index
+    policy.skill_episodes[reach], policy.skill_shortest_s[reach], policy.skill_longest_s[reach] = 1, 0.0, 10.0
+    said = iter([1.0, 0.0, 1.0, 0.0, 0.0, 1.0, 1.0, 1.0])  # the head's time left (s) at frames 0..7
+    policy._predicted_time_left = lambda obs, skills: torch.full((len(obs),), next(said))
+    names = []
+    for _ in range(8):
+        policy.select_action(frame(1))
+        names.append(policy.current_skill[0].name)
+    # a skill left after frame t's action executes the next one from frame t + 1
+    assert names == (["reach"] * (ends_after + 1) + ["grasp"] * (7 - ends_after) if ends_after is not None else ["reach"] * 8)
+
+
 class TwoEpisodes:
     """Dataset metadata of two primitive demonstrations: reach (40 frames), grasp (10 frames)."""
 
@@ -284,7 +300,8 @@ def test_auto_transition_follows_the_termination_head(head):
     for _ in range(35):
         policy.select_action(frame(1))
         names.append(policy.current_skill[0].name)
-    assert names.index("grasp") == (11 if head == "goal reached" else 31)  # decided after frame 10 / 30
+    # decided after frame 11 (the head said "reached" at frames 10 and 11: termination_frames=2) / 30
+    assert names.index("grasp") == (12 if head == "goal reached" else 31)
 
 
 def test_plan_from_the_task_string_and_recognise_mode():

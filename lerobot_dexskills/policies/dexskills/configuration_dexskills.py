@@ -167,6 +167,12 @@ class DexSkillsConfig(PreTrainedConfig):
             shortest (the README, closed loop).
         termination_left_s: a skill ends early once its termination head predicts less than this
             time left to its goal (0.025 s: half a frame at 20 fps; None: the heads are not consulted).
+        termination_frames: ... on this many consecutive frames (1: the first such frame ends it).
+            2, chosen on development seeds of the closed loop, oracle plans, method (b): a head
+            that dips under the threshold for one frame mid-skill no longer ends it (seeds
+            250,000-250,009: 0.805 at 1, 0.880 at 2, 0.765 at 3; 260,000-260,009: 0.795 at 1,
+            0.825 at 2). Each end comes a frame later: a skill held on past its goal moves the
+            state the next one begins in, which is why 3 is worse (README, closed loop).
         switch_confidence: smoothed segmenter probability of the next planned skill that ends a skill
             early (None: recognition is not consulted).
         input_clip: online inputs are clipped to +-input_clip in normalised units (training std): far
@@ -239,6 +245,7 @@ class DexSkillsConfig(PreTrainedConfig):
     min_skill_fraction: float = 0.8
     max_skill_fraction: float = 1.5
     termination_left_s: float | None = 0.025
+    termination_frames: int = 2
     switch_confidence: float | None = 0.6
     input_clip: float = 10.0
     int8_acting: bool = True
@@ -300,6 +307,8 @@ class DexSkillsConfig(PreTrainedConfig):
             raise ValueError("need 0 < min_skill_fraction <= max_skill_fraction")
         if self.switch_confidence is not None and not 0 < self.switch_confidence <= 1:
             raise ValueError(f"switch_confidence must be a probability in (0, 1] or None (not consulted), got {self.switch_confidence}")
+        if self.termination_frames < 1:
+            raise ValueError(f"termination_frames must be >= 1 (consecutive frames), got {self.termination_frames}")
         if self.termination_left_s is not None and not self.termination_left_s > 0:
             raise ValueError(f"termination_left_s must be positive (s) or None (not consulted), got {self.termination_left_s}")
         if self.smoothing_window_s <= 0:

@@ -18,7 +18,8 @@ Acting (`select_action`), per batch row:
   With `transition="auto"` the rule learned from the demonstrations is: leave skill s once the
   time spent in it reaches `max_skill_fraction` x its longest demonstration, or earlier (but
   after `min_skill_fraction` x its shortest demonstration) when s's termination head predicts
-  less than `termination_left_s` left to its goal, or the segmenter's causally smoothed
+  less than `termination_left_s` left to its goal on `termination_frames` consecutive frames,
+  or the segmenter's causally smoothed
   recognition of the next planned skill reaches `switch_confidence`. A plan naming a skill the
   training data had no demonstration of is refused at `reset()` (before an episode starts).
 
@@ -94,6 +95,7 @@ class _ActingState:
     plan: list[list[int]] = field(default_factory=list)
     plan_pos: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     steps_in_skill: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    frames_done: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # consecutive frames its head said "goal reached"
     executed: np.ndarray | None = None  # each row's skill at the last frame
     facts: tuple[np.ndarray, ...] | None = None  # the skill facts as arrays, read at an episode's first frame
     last_action: np.ndarray | None = None
@@ -464,7 +466,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
         """Move the row's plan on; `steps` is its frame count in the new skill (0: this frame is its first)."""
         if self._acting.plan_pos[row] < len(self._acting.plan[row]) - 1:
             self._acting.plan_pos[row] += 1
-            self._acting.steps_in_skill[row] = steps
+            self._acting.steps_in_skill[row], self._acting.frames_done[row] = steps, 0
 
     def _check_plan(self, plan: str | list[int]) -> list[int]:
         """A plan's skill indices; unknown names and skills without demonstrations are errors."""
@@ -591,6 +593,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
             st.plan = [[] for _ in range(n)]
             st.plan_pos = np.zeros(n, dtype=np.int64)
             st.steps_in_skill = np.full(n, -1, dtype=np.int64)  # frames in the executed skill: 0 at this frame
+            st.frames_done = np.zeros(n, dtype=np.int64)
             st.executed = None
             st.facts = tuple(getattr(self, name).cpu().numpy() for name in SKILL_FACTS)
         else:
@@ -598,7 +601,7 @@ class DexSkillsPolicy(PreTrainedPolicy):
             keep = -cfg.input_indices[0]
             st.history = np.concatenate([st.history[:, -keep:], frame[:, None]], axis=1)
         for r, plan in zip(replan, plans):
-            st.plan[r], st.plan_pos[r], st.steps_in_skill[r] = plan, 0, -1  # 0 at this frame
+            st.plan[r], st.plan_pos[r], st.steps_in_skill[r], st.frames_done[r] = plan, 0, -1, 0  # 0 at this frame
         st.tasks = tasks
         window = torch.from_numpy(self._window_from_history()).to(device)  # on an accelerator the modules run there
         logits = self._classify(window)[0] if self.training else self._online_classifier(window, int8=cfg.int8_acting)
@@ -674,9 +677,12 @@ class DexSkillsPolicy(PreTrainedPolicy):
         may_end = ~last & (elapsed >= cfg.min_skill_fraction * self._acting.facts[1][skills])
         must_end = ~last & (elapsed >= cfg.max_skill_fraction * self._acting.facts[2][skills])
         time_left = self._time_left_now(bank_obs, skills, may_end & ~must_end)
+        if cfg.termination_left_s is not None:  # NaN (not run) counts as "not reached"
+            st = self._acting
+            st.frames_done = np.where(time_left < cfg.termination_left_s, st.frames_done + 1, 0)
         for r in np.flatnonzero(may_end | must_end):
             recognised_next = cfg.switch_confidence is not None and recognised[r] == self._acting.plan[r][pos[r] + 1] and confidence[r] >= cfg.switch_confidence
-            goal_reached = time_left[r] < cfg.termination_left_s if cfg.termination_left_s is not None else False  # NaN: not run
+            goal_reached = cfg.termination_left_s is not None and self._acting.frames_done[r] >= cfg.termination_frames
             if must_end[r] or recognised_next or goal_reached:
                 self._advance(r, steps=-1)
 
