@@ -13,9 +13,9 @@ to predict a high quantile of the time left (`QUANTILE`), everything else in the
 copied unchanged.
 
 The report (`termination_tuning.json` in the output) compares the heads before and after on the
-rollouts they were fit on and on held-out ones (every `HOLDOUT_EVERY`-th): the loss, and where the raw head would
-first end the skill (predicted time left under the config's `termination_left_s`) against the
-frame whose action met the goal.
+rollouts they were fit on and on held-out ones (every `HOLDOUT_EVERY`-th): the loss, and where the head would
+first end the skill (predicted time left under the config's `termination_left_s` on
+`termination_frames` frames in a row, as acting does) against the frame whose action met the goal.
 """
 
 from __future__ import annotations
@@ -88,19 +88,27 @@ def _predict(policy: DexSkillsPolicy, r: Rollouts, rows: np.ndarray) -> torch.Te
     return policy._predicted_time_left(torch.from_numpy(r.inputs[rows]), r.skills[rows])
 
 
+def first_end(pred: np.ndarray, threshold: float, frames: int) -> int:
+    """The first frame at which `pred` has been under `threshold` on `frames` frames in a row
+    (where the auto rule's head would end the skill), len(pred) if none."""
+    runs = np.convolve(pred < threshold, np.ones(frames, dtype=int), mode="valid")
+    hits = np.flatnonzero(runs == frames)
+    return int(hits[0]) + frames - 1 if len(hits) else len(pred)
+
+
 def _scores(policy: DexSkillsPolicy, r: Rollouts, rows: np.ndarray) -> dict[str, float]:
-    """Loss on `rows`, and over their reached episodes where the raw head first ends the skill
-    against the goal's frame: the fraction ending early and the mean absolute error (frames)."""
+    """Loss on `rows`, and over their reached episodes where the head first ends the skill
+    (`first_end`) against the goal's frame: the fraction ending early and the mean absolute
+    error (frames)."""
     with torch.no_grad():
         pred = _predict(policy, r, rows).numpy()
         loss = float(head_loss(torch.from_numpy(pred), torch.from_numpy(r.time_left[rows]), torch.from_numpy(r.reached[rows])))
-    errors = []
+    cfg, errors = policy.config, []
     for e in np.unique(r.episode[rows]):
         mine = r.episode[rows] == e
         if not r.reached[rows][mine][0]:
             continue
-        ends = np.flatnonzero(pred[mine] < policy.config.termination_left_s)
-        errors.append((ends[0] if len(ends) else mine.sum()) - (mine.sum() - 1))
+        errors.append(first_end(pred[mine], cfg.termination_left_s, cfg.termination_frames) - (mine.sum() - 1))
     errors = np.asarray(errors)
     return {"loss": loss, "episodes": len(errors), "ends_early": float(np.mean(errors < 0)) if len(errors) else float("nan"),
             "mean_abs_error_frames": float(np.mean(np.abs(errors))) if len(errors) else float("nan")}

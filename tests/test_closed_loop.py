@@ -19,6 +19,7 @@ from lerobot_dexskills.evaluation.sim_eval import _episode_end, _episode_trace, 
 from lerobot_dexskills.recording import record, record_episode
 from lerobot_dexskills.segmentation import plan_from_labels, plan_min_frames
 from lerobot_dexskills.skills import skill
+from lerobot_dexskills.termination_tuning import first_end
 
 SKILLS = ["reach", "grasp"]
 TINY = ["--policy.encoder_dims=[32,32]", "--policy.latent_dim=16", "--policy.label_decoder_dims=[16]", "--policy.skill_bank_hidden_dims=[32]"]
@@ -186,3 +187,9 @@ def test_tune_termination_refuses_before_running_anything(checkpoint, tmp_path, 
     with pytest.raises(ValueError, match="overlap"):
         tune_termination(checkpoint, checkpoint / "tuned", tasks=SKILLS, n_episodes=1, start_seed=0)
     assert not any((tmp_path / name).exists() for name in ("a", "b", "cli")) and not (checkpoint / "tuned").exists()
+
+
+@pytest.mark.parametrize(("frames", "end"), [(1, 1), (2, 4), (3, 6)])
+def test_tuning_report_ends_a_skill_where_the_auto_rule_would(frames, end):
+    said = np.array([1.0, 0.0, 1.0, 0.0, 0.0, 1.0])  # the head's time left at each frame (s)
+    assert first_end(said, 0.025, frames) == end  # 6 = never: the episode's length
