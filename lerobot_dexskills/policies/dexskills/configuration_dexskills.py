@@ -167,7 +167,8 @@ class DexSkillsConfig(PreTrainedConfig):
             shortest (the README, closed loop).
         termination_left_s: a skill ends early once its termination head predicts less than this
             time left to its goal (0.025 s: half a frame at 20 fps; None: the heads are not consulted).
-        termination_frames: ... on this many consecutive frames (1: the first such frame ends it).
+        termination_frames: the head must say so on this many consecutive frames (1: the first such
+            frame ends the skill).
             2, chosen on development seeds of the closed loop, oracle plans, method (b): a head
             that dips under the threshold for one frame mid-skill no longer ends it (seeds
             250,000-250,009: 0.805 at 1, 0.880 at 2, 0.765 at 3; 260,000-260,009: 0.795 at 1,

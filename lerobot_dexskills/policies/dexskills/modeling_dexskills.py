@@ -670,19 +670,18 @@ class DexSkillsPolicy(PreTrainedPolicy):
     def _auto_transition(self, recognised: np.ndarray, confidence: np.ndarray, bank_obs: Tensor, skills: np.ndarray) -> None:
         """The auto rule of the module docstring, after a frame's action (`bank_obs`: its inputs):
         a row whose skill ends moves on at its next frame."""
-        cfg = self.config
-        pos = self._acting.plan_pos
-        last = np.array([p >= len(plan) - 1 for plan, p in zip(self._acting.plan, pos)])
-        elapsed = self._acting.steps_in_skill / cfg.fps + 1e-6  # the durations are float32 seconds of whole frames
-        may_end = ~last & (elapsed >= cfg.min_skill_fraction * self._acting.facts[1][skills])
-        must_end = ~last & (elapsed >= cfg.max_skill_fraction * self._acting.facts[2][skills])
+        cfg, st = self.config, self._acting
+        pos = st.plan_pos
+        last = np.array([p >= len(plan) - 1 for plan, p in zip(st.plan, pos)])
+        elapsed = st.steps_in_skill / cfg.fps + 1e-6  # the durations are float32 seconds of whole frames
+        may_end = ~last & (elapsed >= cfg.min_skill_fraction * st.facts[1][skills])
+        must_end = ~last & (elapsed >= cfg.max_skill_fraction * st.facts[2][skills])
         time_left = self._time_left_now(bank_obs, skills, may_end & ~must_end)
-        if cfg.termination_left_s is not None:  # NaN (not run) counts as "not reached"
-            st = self._acting
+        if cfg.termination_left_s is not None:  # NaN (the head not run) counts as "not reached"; None: never
             st.frames_done = np.where(time_left < cfg.termination_left_s, st.frames_done + 1, 0)
         for r in np.flatnonzero(may_end | must_end):
-            recognised_next = cfg.switch_confidence is not None and recognised[r] == self._acting.plan[r][pos[r] + 1] and confidence[r] >= cfg.switch_confidence
-            goal_reached = cfg.termination_left_s is not None and self._acting.frames_done[r] >= cfg.termination_frames
+            recognised_next = cfg.switch_confidence is not None and recognised[r] == st.plan[r][pos[r] + 1] and confidence[r] >= cfg.switch_confidence
+            goal_reached = st.frames_done[r] >= cfg.termination_frames
             if must_end[r] or recognised_next or goal_reached:
                 self._advance(r, steps=-1)
 
