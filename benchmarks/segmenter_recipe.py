@@ -31,6 +31,8 @@ Examples:
     python benchmarks/segmenter_recipe.py --drop-logcov 0 --seeds 0     # keep dims 71-82
     python benchmarks/segmenter_recipe.py --speed-prob 0.5 --seeds 0 1 2 --splits dev   # speed jitter
     python benchmarks/segmenter_recipe.py --seeds 0 1 2 --ensemble      # + the 3 seeds' mean probabilities
+    python benchmarks/segmenter_recipe.py --pose-offset-noise 0.8 --seeds 0 1       # stronger shift on absolute poses
+    python benchmarks/segmenter_recipe.py --unlabelled-recordings dev --seeds 0 1   # transductive: dev frames, no labels
 """
 
 from __future__ import annotations
@@ -59,6 +61,8 @@ DEV, TEST = DEV_RECORDINGS, TEST_RECORDINGS
 OFFSETS_IN = (-4, -2, 0)  # input window frames relative to t
 OFFSETS_NEXT = (-2, 0, 2)  # the window 0.1 s later
 LOGCOV = slice(71, 83)  # feature dims that cannot be recomputed for new recordings
+POSE_FEATURE_DIMS = np.r_[6:9, 15:43]  # EE rotation vector, fingertip poses (position + quaternion)
+POSE_STATE_DIMS = np.r_[24:27]  # EE position
 VELOCITY_DIMS = np.r_[3:6, 9:12, 43:71]  # feature dims that scale with the speed of a motion
 
 VARIANTS = tuple(PAPER)  # the policy's variant names
@@ -164,6 +168,16 @@ class Channels:
     def frame_width(self) -> int:
         return self.use_feat * len(self.feat_dims()) + self.use_state * len(self.state_dims())
 
+    def pose_columns(self) -> np.ndarray:
+        """Columns of a frame (frame-major layout) that hold absolute poses."""
+        cols = []
+        if self.use_feat:
+            cols += list(np.flatnonzero(np.isin(self.feat_dims(), POSE_FEATURE_DIMS)))
+        if self.use_state:
+            offset = self.use_feat * len(self.feat_dims())
+            cols += [offset + c for c in np.flatnonzero(np.isin(self.state_dims(), POSE_STATE_DIMS))]
+        return np.asarray(cols, dtype=np.int64)
+
 
 # ----------------------------------------------------------------------------- recipe
 
@@ -198,6 +212,8 @@ class Recipe:
     grad_clip: float = 1.0
     drop_feature_dims: str = ""  # e.g. "6-8,15-42" (EE rotation vector, fingertip poses)
     drop_state_dims: str = ""  # e.g. "24-26" (EE position)
+    pose_offset_noise: float = 0.0  # > 0: the offset std of the absolute pose dims (EE position and rotation, fingertip poses) instead of offset_noise
+    unlabelled_recordings: str = ""  # splits ("dev", "test", "all") whose recordings join training without labels (reconstruction loss only)
 
 
 def parse_dims(spec: str) -> tuple[int, ...]:
@@ -222,12 +238,14 @@ def lr_at(step: int, total: int, warmup: int, base: float, schedule: str) -> flo
     return 0.5 * base * (1 + math.cos(math.pi * (step - warmup) / max(1, total - warmup)))
 
 
-def augment(x: torch.Tensor, y: torch.Tensor | None, frame_w: int, r: Recipe, g: torch.Generator):
+def augment(x: torch.Tensor, y: torch.Tensor | None, frame_w: int, r: Recipe, g: torch.Generator,
+            offset_std: torch.Tensor | None = None):
     """Session-shift augmentation: a per-sample offset / scale shared by the window's 3 frames
-    (applied identically to the target window), plus iid noise on the input only."""
+    (applied identically to the target window), plus iid noise on the input only. `offset_std`:
+    the offset's std per frame column (None: `r.offset_noise` for every column)."""
     b = x.shape[0]
     if r.offset_noise > 0 or r.scale_noise > 0:
-        off = torch.randn(b, 1, frame_w, generator=g) * r.offset_noise
+        off = torch.randn(b, 1, frame_w, generator=g) * (r.offset_noise if offset_std is None else offset_std)
         sc = 1 + torch.randn(b, 1, frame_w, generator=g) * r.scale_noise if r.scale_noise > 0 else None
         xs = x.view(b, 3, frame_w)  # frame-major layout (see to_frame_major)
         xs = xs * sc + off if sc is not None else xs + off
@@ -282,6 +300,8 @@ class Data:
     frame_w: int
     speed_x: list[np.ndarray] = field(default_factory=list)  # per alternative stride: input windows
     speed_y: list[np.ndarray] = field(default_factory=list)  # ... and their targets
+    pose_cols: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # absolute-pose columns of a frame
+    n_primitive: int = 0  # rows of x from primitive windows; rows after them are unlabelled recording frames (label -100)
 
 
 def build_data(prim: Frames, lh: Frames, ch: Channels, recipe: Recipe, train_mask: np.ndarray) -> Data:
@@ -296,7 +316,19 @@ def build_data(prim: Frames, lh: Frames, ch: Channels, recipe: Recipe, train_mas
     for ep, key in lh.keys.items():
         c = np.flatnonzero(lh.episode == ep)
         out[key] = (to_frame_major(ch.windows(lh, window_rows(lh.episode, c, OFFSETS_IN, clamp=True)), ch), lh.label[c])
-    data = Data(x, y, prim.label[centre], prim.episode[centre], out, ch.frame_width())
+    data = Data(x, y, prim.label[centre], prim.episode[centre], out, ch.frame_width(), pose_cols=ch.pose_columns(),
+                n_primitive=len(centre))
+    if recipe.unlabelled_recordings:
+        if recipe.speed_prob > 0:
+            raise ValueError("--unlabelled-recordings does not combine with --speed-prob (speed windows are built for primitives only)")
+        keys = {k for split in recipe.unlabelled_recordings.split(",") for k in {"dev": DEV, "test": TEST, "all": DEV + TEST}[split]}
+        extra = [(data.lh[key][0], to_frame_major(ch.windows(lh, window_rows(lh.episode, np.flatnonzero(lh.episode == ep), OFFSETS_NEXT, clamp=True)), ch))
+                 for ep, key in lh.keys.items() if key in keys]
+        data.x = np.concatenate([data.x, *(w for w, _ in extra)])
+        data.y_next = np.concatenate([data.y_next, *(t for _, t in extra)])
+        n_extra = len(data.x) - data.n_primitive
+        data.label = np.concatenate([data.label, np.full(n_extra, -100)])  # cross_entropy's ignore_index
+        data.demo = np.concatenate([data.demo, np.full(n_extra, -1)])
     if recipe.speed_prob > 0:
         for stride in parse_dims(recipe.speed_strides):
             fast = speed_scaled(prim, stride / 2 if recipe.speed_scale_velocity else 1.0)
@@ -325,8 +357,12 @@ def train(model: HapticSegmenter, data: Data, idx: np.ndarray, r: Recipe, varian
     SX = [torch.from_numpy(a[idx]) for a in data.speed_x]
     SY = [torch.from_numpy((a if target == "next" else sx)[idx]) for a, sx in zip(data.speed_y, data.speed_x)]
     weight = None
+    offset_std = None
+    if r.pose_offset_noise > 0:
+        offset_std = torch.full((data.frame_w,), r.offset_noise)
+        offset_std[torch.from_numpy(data.pose_cols)] = r.pose_offset_noise
     if r.class_weighting:
-        counts = np.bincount(data.label[idx], minlength=NUM_SKILLS).astype(np.float64)
+        counts = np.bincount(data.label[idx][data.label[idx] >= 0], minlength=NUM_SKILLS).astype(np.float64)
         w = np.where(counts > 0, counts.sum() / np.maximum(counts, 1) / (counts > 0).sum(), 0.0)
         weight = torch.tensor(w, dtype=torch.float32)
     n = len(idx)
@@ -355,7 +391,7 @@ def train(model: HapticSegmenter, data: Data, idx: np.ndarray, r: Recipe, varian
                         xb = torch.where(m[:, None], sx[bi], xb)
                         if yb is not None:
                             yb = torch.where(m[:, None], sy[bi], yb)
-                xb, yb = augment(xb, yb, data.frame_w, r, g)
+                xb, yb = augment(xb, yb, data.frame_w, r, g, offset_std)
                 for pg in opt.param_groups:
                     pg["lr"] = lr_at(step, total, warm, r.lr, r.schedule)
                 if frozen_encoder:
@@ -443,7 +479,7 @@ def run_one(prim: Frames, lh: Frames, variant: str, r: Recipe, seed: int, holdou
     ch = Channels(use_feat, use_state, r.drop_logcov, parse_dims(r.drop_feature_dims), parse_dims(r.drop_state_dims))
     data = build_data(prim, lh, ch, r, mask)
     centre_mask = mask[np.flatnonzero(prim.sample >= 0)]
-    idx = np.flatnonzero(centre_mask)
+    idx = np.r_[np.flatnonzero(centre_mask), np.arange(data.n_primitive, len(data.x))]
     d_in = data.x.shape[1]
     model = HapticSegmenter(d_in, d_in, NUM_SKILLS, dropout=r.dropout, activation=r.activation, norm=r.norm,
                             use_decoder=use_decoder,

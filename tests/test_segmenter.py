@@ -171,3 +171,47 @@ def test_dropout_is_inverted_dropout_on_uniform_noise():
     assert abs(y.mean().item() - 3.0) < 0.02
     assert torch.equal(drop.eval()(x), x)
     assert not torch.equal(drop.train()(x), y)  # a fresh mask every call
+
+
+def _recipe_frames(sr, n: int, episodes: int, seed: int, keys: dict[int, str] | None = None):
+    rng = np.random.default_rng(seed)
+    episode = np.repeat(np.arange(episodes), n // episodes).astype(np.int64)
+    within = np.arange(n) % (n // episodes)  # released windows: t - 4 and t + 2 inside the episode
+    return sr.Frames(state=rng.normal(size=(n, 27)).astype(np.float32), feat=rng.normal(size=(n, 83)).astype(np.float32),
+                     label=rng.integers(0, 20, n).astype(np.int64), episode=episode,
+                     sample=np.where((within >= 4) & (within <= n // episodes - 3), np.arange(n), -1).astype(np.int64),
+                     keys=keys or {})
+
+
+def test_recipe_pose_columns_and_unlabelled_recordings():
+    """The bench's absolute-pose columns are EE rotation + fingertip poses + EE position, and
+    `unlabelled_recordings` appends the named recordings' windows with the ignored label -100."""
+    pytest.importorskip("pandas")
+    sr = _recipe_module()
+    ch = sr.Channels(True, True, True)
+    feat, state = ch.feat_dims(), ch.state_dims()
+    cols = ch.pose_columns()
+    named = [("feat", feat[c]) if c < len(feat) else ("state", state[c - len(feat)]) for c in cols]
+    assert sorted(d for k, d in named if k == "feat") == [6, 7, 8, *range(15, 43)]
+    assert sorted(d for k, d in named if k == "state") == [24, 25, 26]
+    prim = _recipe_frames(sr, 40, 4, 0)
+    lh = _recipe_frames(sr, 30, 3, 1, keys={0: "LH_1", 1: "LH_4", 2: "LH_6"})  # dev, test, dev
+    mask = np.ones(40, dtype=bool)
+    plain = sr.build_data(prim, lh, sr.Channels(True, True, True), sr.Recipe(), mask)
+    joined = sr.build_data(prim, lh, sr.Channels(True, True, True), sr.Recipe(unlabelled_recordings="dev"), mask)
+    assert joined.n_primitive == plain.n_primitive == len(plain.x)
+    extra = slice(joined.n_primitive, None)
+    np.testing.assert_array_equal(joined.x[extra], np.concatenate([plain.lh["LH_1"][0], plain.lh["LH_6"][0]]))
+    assert (joined.label[extra] == -100).all() and len(joined.label) == len(joined.x) == len(joined.y_next) == plain.n_primitive + 20
+    with pytest.raises(ValueError, match="speed-prob"):
+        sr.build_data(prim, lh, sr.Channels(True, True, True), sr.Recipe(unlabelled_recordings="dev", speed_prob=0.5), mask)
+    # offsets of std 0 leave their columns alone; the others move by one offset for all 3 frames
+    w = plain.frame_w
+    std = torch.zeros(w)
+    std[torch.from_numpy(cols)] = 1.0
+    x = torch.zeros(5, 3 * w)
+    out, _ = sr.augment(x, None, w, sr.Recipe(scale_noise=0.0, input_noise=0.0), torch.Generator().manual_seed(0), std)
+    frames = out.view(5, 3, w)
+    other = np.setdiff1d(np.arange(w), cols)
+    assert (frames[:, :, other] == 0).all() and (frames[:, :, cols] != 0).all()
+    assert torch.equal(frames[:, 0], frames[:, 2])
